@@ -1,0 +1,1 @@
+"""PourIt! perception: segmentation models, training and 3D geometry."""

@@ -1,0 +1,193 @@
+"""The only module that imports pybullet.
+
+Every env owns one :class:`Bullet`, which owns one ``BulletClient`` in DIRECT
+mode, so two envs in one process never share state (SPEC §6: global pybullet
+state is the classic peer bug). The rest of the package talks to this narrow
+API with numpy arrays instead of pybullet's tuples.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pybullet as pb
+import pybullet_data
+from pybullet_utils import bullet_client
+
+PANDA_ARM_JOINTS = (0, 1, 2, 3, 4, 5, 6)
+PANDA_FINGER_JOINTS = (9, 10)
+PANDA_GRASP_LINK = 11
+
+
+def _low_poly_panda_urdf() -> str:
+    """Write (once per machine) a copy of pybullet_data's Panda URDF that uses the
+    collision meshes as visuals.
+
+    The visual meshes have ~100k triangles and TinyRenderer's cost grows with the
+    triangle count, not with the pixels (measured: 21 ms per 256² frame with the
+    arm off-screen). The collision meshes (~3.5k triangles) render in a fraction
+    of that and look the same at 256².
+    """
+    data = Path(pybullet_data.getDataPath()) / "franka_panda"
+    text = (data / "panda.urdf").read_text()
+    mesh_dir = (data / "meshes" / "collision").as_posix()
+    text = text.replace("package://meshes/visual/", mesh_dir + "/")
+    text = text.replace("package://meshes/collision/", mesh_dir + "/")
+    digest = hashlib.sha1(text.encode()).hexdigest()[:12]
+    path = Path(tempfile.gettempdir()) / f"pourit_panda_lowpoly_{digest}.urdf"
+    if not path.exists():
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    return str(path)
+
+
+class Bullet:
+    """A private PyBullet world: bodies, the Panda, IK and the TinyRenderer camera."""
+
+    def __init__(self, timestep: float) -> None:
+        self.client = bullet_client.BulletClient(connection_mode=pb.DIRECT)
+        self.client.setAdditionalSearchPath(pybullet_data.getDataPath())
+        self.client.setGravity(0.0, 0.0, -9.81)
+        self.client.setTimeStep(timestep)
+        self.client.setPhysicsEngineParameter(deterministicOverlappingPairs=1)
+        self._textures: dict[str, int] = {}
+
+    def close(self) -> None:
+        try:
+            self.client.disconnect()
+        except pb.error:
+            pass
+
+    # --- bodies -----------------------------------------------------------------
+    def load_panda(self, base_position: np.ndarray) -> int:
+        return self.client.loadURDF(
+            _low_poly_panda_urdf(),
+            basePosition=list(base_position),
+            useFixedBase=True,
+            flags=pb.URDF_USE_SELF_COLLISION * 0,
+        )
+
+    def create_box(self, half_extents: np.ndarray, position: np.ndarray, rgba: np.ndarray) -> int:
+        shape = self.client.createVisualShape(
+            pb.GEOM_BOX, halfExtents=list(half_extents), rgbaColor=list(rgba)
+        )
+        return self.client.createMultiBody(0, -1, shape, basePosition=list(position))
+
+    def create_cylinder(self, radius: float, height: float, position: np.ndarray, rgba: np.ndarray) -> int:
+        shape = self.client.createVisualShape(
+            pb.GEOM_CYLINDER, radius=radius, length=height, rgbaColor=list(rgba)
+        )
+        return self.client.createMultiBody(0, -1, shape, basePosition=list(position))
+
+    def create_mesh(self, vertices: np.ndarray, indices: np.ndarray, rgba: np.ndarray) -> int:
+        """A visual-only body: the liquid's collisions with it are analytic (see liquid.py)."""
+        shape = self.client.createVisualShape(
+            pb.GEOM_MESH,
+            vertices=vertices.tolist(),
+            indices=indices.astype(int).ravel().tolist(),
+            rgbaColor=list(rgba),
+        )
+        return self.client.createMultiBody(0, -1, shape, basePosition=[0, 0, -5])
+
+    def set_color(self, body: int, rgba: np.ndarray, link: int = -1) -> None:
+        self.client.changeVisualShape(body, link, rgbaColor=list(rgba))
+
+    def set_texture(self, body: int, path: str | None) -> None:
+        """Apply an image file as the body's texture; ``None`` removes it."""
+        if path is None:
+            self.client.changeVisualShape(body, -1, textureUniqueId=-1)
+            return
+        if path not in self._textures:
+            tex = self.client.loadTexture(path)
+            if tex < 0:
+                raise ValueError(f"could not load texture image file {path!r}")
+            self._textures[path] = tex
+        self.client.changeVisualShape(body, -1, textureUniqueId=self._textures[path], rgbaColor=[1, 1, 1, 1])
+
+    def num_links(self, body: int) -> int:
+        return self.client.getNumJoints(body)
+
+    def set_pose(self, body: int, position: np.ndarray, quaternion: np.ndarray) -> None:
+        self.client.resetBasePositionAndOrientation(body, list(position), list(quaternion))
+
+    # --- robot ------------------------------------------------------------------
+    def link_pose(self, body: int, link: int) -> tuple[np.ndarray, np.ndarray]:
+        state = self.client.getLinkState(body, link, computeForwardKinematics=True)
+        return np.array(state[4]), np.array(state[5])
+
+    def joint_positions(self, body: int, joints: tuple[int, ...]) -> np.ndarray:
+        return np.array([s[0] for s in self.client.getJointStates(body, joints)])
+
+    def reset_joints(self, body: int, joints: tuple[int, ...], positions: np.ndarray) -> None:
+        for j, q in zip(joints, positions):
+            self.client.resetJointState(body, j, float(q), 0.0)
+
+    def inverse_kinematics(
+        self, body: int, link: int, position: np.ndarray, quaternion: np.ndarray, rest: np.ndarray
+    ) -> np.ndarray:
+        """Arm joint angles for a link pose (null space pulled toward ``rest``)."""
+        lower = [-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973, 0.0, 0.0]
+        upper = [2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973, 0.04, 0.04]
+        ranges = [u - lo for u, lo in zip(upper, lower)]
+        q = self.client.calculateInverseKinematics(
+            body,
+            link,
+            list(position),
+            list(quaternion),
+            lowerLimits=lower,
+            upperLimits=upper,
+            jointRanges=ranges,
+            restPoses=list(rest) + [0.0, 0.0],
+            maxNumIterations=40,
+            residualThreshold=1e-5,
+        )
+        return np.array(q[:7])
+
+    def command_joints(self, body: int, joints: tuple[int, ...], targets: np.ndarray, force: float) -> None:
+        self.client.setJointMotorControlArray(
+            body,
+            list(joints),
+            pb.POSITION_CONTROL,
+            targetPositions=list(targets),
+            forces=[force] * len(joints),
+        )
+
+    def step(self) -> None:
+        self.client.stepSimulation()
+
+    # --- camera -----------------------------------------------------------------
+    def render(
+        self,
+        width: int,
+        height: int,
+        view: np.ndarray,
+        projection: np.ndarray,
+        light_direction: np.ndarray,
+        light_color: np.ndarray,
+        ambient: float,
+        diffuse: float,
+        specular: float,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """TinyRenderer frame: RGB uint8 (H,W,3), raw depth buffer (H,W) in [0,1], body ids (H,W)."""
+        _, _, rgba, depth, seg = self.client.getCameraImage(
+            width,
+            height,
+            viewMatrix=view.T.ravel().tolist(),
+            projectionMatrix=projection.T.ravel().tolist(),
+            renderer=pb.ER_TINY_RENDERER,
+            lightDirection=list(light_direction),
+            lightColor=list(light_color),
+            lightAmbientCoeff=ambient,
+            lightDiffuseCoeff=diffuse,
+            lightSpecularCoeff=specular,
+            shadow=0,
+        )
+        rgba = np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)
+        depth = np.asarray(depth, dtype=np.float32).reshape(height, width)
+        seg = np.asarray(seg, dtype=np.int32).reshape(height, width)
+        return rgba[..., :3].copy(), depth, seg & ((1 << 24) - 1) | np.where(seg < 0, -1, 0)

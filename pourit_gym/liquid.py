@@ -1,0 +1,271 @@
+"""Particle liquid: a pour-rate model in the source, ballistic particles outside.
+
+Why not PyBullet spheres: a falling stream is coherent, so particle–particle
+contacts add cost (they dominate PyBullet's step time) without adding realism.
+Here the liquid is a fixed number of equal *units* of volume:
+
+* **In the source** a unit is just counted. Each step the source's tilt gives,
+  from its :class:`~pourit_gym.containers.PourTable`, how much it can hold below
+  its lowest mouth point; the excess stands as a head ``h`` over the lip and
+  leaves at the weir discharge of a circular lip,
+  ``Q = C_d·(π/4)·√(2g)·√(2r)·h²`` (capped by the flow of a mouth running
+  half full, air entering through the other half, ``½·C_d·πr²·√(2gh)``) — so the rate follows geometry, tilt and fill level.
+* **In flight** a unit is a particle leaving the lip at ``√(2gh)`` plus the
+  lip's own velocity, integrated exactly for ballistic motion.
+* **Collisions** with the target are analytic on its profile: crossing the
+  mouth plane inside the inner radius lands the unit in the target; crossing it
+  on the rim splashes (bounces up with a random radial kick, so it may fall in or
+  out); hitting the outer wall bounces it away; the table or leaving the
+  workspace spills it. Settled units are retired (counted, no longer simulated).
+* **Overflow**: units beyond the target's capacity spill.
+
+Every unit is in exactly one state at every step, so
+``in_source + in_flight + in_target + spilled == n_units`` holds exactly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .containers import PourTable
+from .scene_config import ContainerSpec, LiquidSpec
+
+GRAVITY = 9.81
+WORKSPACE_HALF = 2.0
+
+
+@dataclass
+class LiquidCounts:
+    in_source: int
+    in_flight: int
+    in_target: int
+    spilled: int
+
+    def fractions(self, n_units: int) -> dict[str, float]:
+        return {
+            "in_source": self.in_source / n_units,
+            "in_flight": self.in_flight / n_units,
+            "in_target": self.in_target / n_units,
+            "spilled": self.spilled / n_units,
+            "poured": 1.0 - self.in_source / n_units,
+        }
+
+
+def weir_flow(head: float, mouth_radius: float, coefficient: float) -> float:
+    """Discharge (m^3/s) over a circular lip with ``head`` metres of liquid above its lowest point."""
+    if head <= 0.0:
+        return 0.0
+    weir = coefficient * (np.pi / 4) * np.sqrt(2 * GRAVITY) * np.sqrt(2 * mouth_radius) * head**2
+    # a mouth running full must also let air in: about half of it carries liquid
+    orifice = 0.5 * coefficient * np.pi * mouth_radius**2 * np.sqrt(2 * GRAVITY * head)
+    return float(min(weir, orifice))
+
+
+@dataclass(frozen=True)
+class TargetGeometry:
+    """The target's collision profile in its own upright frame (origin: bottom centre)."""
+
+    heights: np.ndarray
+    outer_radii: np.ndarray
+    wall: float
+    capacity: float
+
+    @classmethod
+    def from_spec(cls, spec: ContainerSpec, capacity: float) -> "TargetGeometry":
+        prof = np.asarray(spec.profile, dtype=float)
+        return cls(prof[:, 0], prof[:, 1], spec.wall, capacity)
+
+    @property
+    def height(self) -> float:
+        return float(self.heights[-1])
+
+    @property
+    def rim_outer(self) -> float:
+        return float(self.outer_radii[-1])
+
+    @property
+    def mouth_radius(self) -> float:
+        return float(self.outer_radii[-1] - self.wall)
+
+
+class Liquid:
+    """The units of one episode's liquid and their states."""
+
+    def __init__(
+        self,
+        n_units: int,
+        volume: float,
+        source_spec: ContainerSpec,
+        pour_table: PourTable,
+        liquid: LiquidSpec,
+        target: TargetGeometry,
+        table_height: float,
+        rng: np.random.Generator,
+    ) -> None:
+        if n_units < 1:
+            raise ValueError(f"n_units must be >= 1, got {n_units}")
+        self.n_units = n_units
+        self.unit_volume = volume / n_units
+        self.source_spec = source_spec
+        self.table = pour_table
+        self.liquid = liquid
+        self.target = target
+        self.table_height = table_height
+        self.rng = rng
+        self.pos = np.zeros((n_units, 3))
+        self.vel = np.zeros((n_units, 3))
+        self.radius = np.zeros(n_units)
+        self.fly = np.zeros(0, dtype=np.int64)
+        self.emitted = 0
+        self.n_target = 0
+        self.n_spilled = 0
+        self._pending = 0.0
+        self.flow_rate = 0.0
+        self._prev_lip: np.ndarray | None = None
+        self._prev_target: np.ndarray | None = None
+
+    # --- accounting -----------------------------------------------------------------
+    @property
+    def n_source(self) -> int:
+        return self.n_units - self.emitted
+
+    def counts(self) -> LiquidCounts:
+        return LiquidCounts(self.n_source, int(self.fly.size), self.n_target, self.n_spilled)
+
+    def flying_positions(self) -> np.ndarray:
+        return self.pos[self.fly]
+
+    # --- one step ---------------------------------------------------------------------
+    def step(
+        self,
+        dt: float,
+        source_position: np.ndarray,
+        source_rotation: np.ndarray,
+        target_position: np.ndarray,
+    ) -> None:
+        """Advance by ``dt``: emit from the source pose, fly, collide, retire."""
+        self._emit(dt, source_position, source_rotation)
+        if self.fly.size:
+            self._fly(dt, target_position)
+        self._prev_target = target_position.copy()
+
+    def _spout(self, source_position: np.ndarray, rotation: np.ndarray) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+        """Tilt (deg), world lip point, exit direction and the lip's tangent (world).
+
+        The lip is the lowest point of the mouth circle; liquid leaves it between
+        the radial and the axial outward directions (horizontal at small tilts,
+        straight down when the source is upside down).
+        """
+        up_b = rotation.T @ np.array([0.0, 0.0, 1.0])
+        tilt = float(np.degrees(np.arccos(np.clip(up_b[2], -1.0, 1.0))))
+        side = -np.array([up_b[0], up_b[1], 0.0])
+        norm = np.linalg.norm(side)
+        side = side / norm if norm > 1e-9 else np.array([1.0, 0.0, 0.0])
+        spec = self.source_spec
+        lip = source_position + rotation @ (spec.mouth_radius * side + np.array([0.0, 0.0, spec.height / 2]))
+        exit_dir = rotation @ (side + np.array([0.0, 0.0, 1.0]))
+        exit_dir /= np.linalg.norm(exit_dir)
+        tangent = rotation @ np.array([-side[1], side[0], 0.0])
+        return tilt, lip, exit_dir, tangent
+
+    def _emit(self, dt: float, source_position: np.ndarray, rotation: np.ndarray) -> None:
+        tilt, lip, out, lateral = self._spout(source_position, rotation)
+        lip_vel = np.zeros(3) if self._prev_lip is None else (lip - self._prev_lip) / dt
+        self._prev_lip = lip
+        volume = self.n_source * self.unit_volume
+        cap, area = self.table.at(tilt)
+        r_m = self.source_spec.mouth_radius
+        head = min(max(volume - cap, 0.0) / area, r_m)
+        self.flow_rate = weir_flow(head, r_m, self.liquid.flow_coefficient) if volume > 0 else 0.0
+        if self.flow_rate <= 0.0:
+            self._pending = 0.0
+            return
+        self._pending += self.flow_rate * dt / self.unit_volume
+        k = min(int(self._pending), self.n_source)
+        if k == 0:
+            return
+        self._pending -= k
+        speed = 0.9 * np.sqrt(2 * GRAVITY * head)
+        r_stream = float(np.clip(np.sqrt(self.flow_rate / (np.pi * max(speed, 0.05))), 0.001, 0.008))
+        half_width = min(np.sqrt(max(2 * r_m * head - head**2, 0.0)), r_m) * 0.5
+        idx = np.arange(self.emitted, self.emitted + k)
+        v0 = out * speed + lip_vel
+        stagger = (np.arange(k) + self.rng.random(k)) / k * dt
+        jitter = self.rng.uniform(-half_width, half_width, k)
+        p0 = lip + out * (self.source_spec.wall + r_stream)
+        self.pos[idx] = p0 + lateral * jitter[:, None] + v0 * stagger[:, None]
+        self.pos[idx, 2] += -0.5 * GRAVITY * stagger**2
+        self.vel[idx] = v0
+        self.vel[idx, 2] -= GRAVITY * stagger
+        self.radius[idx] = r_stream
+        self.fly = np.concatenate([self.fly, idx])
+        self.emitted += k
+
+    def _fly(self, dt: float, target_position: np.ndarray) -> None:
+        fly = self.fly
+        p0, v0 = self.pos[fly], self.vel[fly]
+        p1 = p0 + v0 * dt
+        p1[:, 2] -= 0.5 * GRAVITY * dt * dt
+        v1 = v0.copy()
+        v1[:, 2] -= GRAVITY * dt
+        tgt = self.target
+        prev_base = target_position if self._prev_target is None else self._prev_target
+        r0 = p0 - prev_base
+        r1 = p1 - target_position
+        H = tgt.height
+        crossing = (r0[:, 2] > H) & (r1[:, 2] <= H)
+        frac = np.where(crossing, (r0[:, 2] - H) / np.maximum(r0[:, 2] - r1[:, 2], 1e-12), 0.0)
+        xc = r0[:, :2] + frac[:, None] * (r1[:, :2] - r0[:, :2])
+        rho_c = np.hypot(xc[:, 0], xc[:, 1])
+        into = crossing & (rho_c < tgt.mouth_radius)
+        rim = crossing & ~into & (rho_c <= tgt.rim_outer)
+        rho1 = np.hypot(r1[:, 0], r1[:, 1])
+        r_out = np.interp(r1[:, 2], tgt.heights, tgt.outer_radii)
+        wall = (r1[:, 2] > 0) & (r1[:, 2] <= H) & (rho1 < r_out) & ~into & ~rim
+        if rim.any():
+            self._splash(rim, r1, p1, v1, target_position, xc, rho_c)
+        if wall.any():
+            self._bounce_off_wall(wall, r1, p1, v1, target_position, r_out, rho1)
+        spilled = ~into & (
+            (p1[:, 2] <= self.table_height)
+            | (np.abs(p1[:, 0]) > WORKSPACE_HALF)
+            | (np.abs(p1[:, 1]) > WORKSPACE_HALF)
+        )
+        self.pos[fly], self.vel[fly] = p1, v1
+        self.n_target += int(into.sum())
+        self.n_spilled += int(spilled.sum())
+        overflow = self.n_target - int(tgt.capacity / self.unit_volume)
+        if overflow > 0:  # the target is full: what comes in runs over the rim
+            self.n_target -= overflow
+            self.n_spilled += overflow
+        self.fly = fly[~(into | spilled)]
+
+    def _splash(self, rim, r1, p1, v1, base, xc, rho_c) -> None:
+        """A unit hitting the rim bounces up and is thrown inward or outward at random."""
+        n = int(rim.sum())
+        radial = xc[rim] / np.maximum(rho_c[rim], 1e-9)[:, None]
+        speed = np.linalg.norm(v1[rim], axis=1)
+        sign = np.where(self.rng.random(n) < 0.5, -1.0, 1.0)
+        kick = (0.15 + 0.25 * self.rng.random(n)) * speed * sign
+        v = v1[rim]
+        v[:, 2] = 0.3 * np.abs(v[:, 2])
+        v[:, :2] = 0.5 * v[:, :2] + radial * kick[:, None]
+        v1[rim] = v
+        p = p1[rim]
+        p[:, :2] = base[:2] + xc[rim]
+        p[:, 2] = base[2] + self.target.height + 1e-3
+        p1[rim] = p
+
+    def _bounce_off_wall(self, wall, r1, p1, v1, base, r_out, rho1) -> None:
+        """Liquid hitting the outside of the target's wall runs off it, outward."""
+        radial = r1[wall, :2] / np.maximum(rho1[wall], 1e-9)[:, None]
+        p = p1[wall]
+        p[:, :2] = base[:2] + radial * (r_out[wall] + 1e-3)[:, None]
+        p1[wall] = p
+        v = v1[wall]
+        vr = np.sum(v[:, :2] * radial, axis=1)
+        v[:, :2] -= (1.3 * np.minimum(vr, 0.0))[:, None] * radial
+        v[:, :2] *= 0.5
+        v1[wall] = v

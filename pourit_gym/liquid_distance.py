@@ -1,0 +1,64 @@
+"""The one path from a liquid mask to the env's ``liquid_distance`` observation.
+
+Whatever produces the mask — the simulator's ground truth (``"oracle"``), a
+learned segmenter, a user's model — the mask is skeletonised, lifted to 3D on
+the stream plane of the *estimated* source pose (paper Sec. 3.5, SPEC §4), and
+reduced to the horizontal offset of the stream from the *estimated* target
+mouth (:func:`perception.geometry.liquid_to_target_distance`).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol
+
+import numpy as np
+
+from perception.geometry import camera_to_world, lift_mask, liquid_to_target_distance
+
+from .camera import Camera
+from .pose_stub import PoseEstimate
+
+
+class Segmenter(Protocol):
+    def predict(self, rgb: np.ndarray) -> Any: ...
+
+
+def mask_from_prediction(pred: Any, shape: tuple[int, int]) -> np.ndarray:
+    """Accept a bool/0-1 mask, or anything with a ``mask`` attribute or key."""
+    if isinstance(pred, dict):
+        if "mask" not in pred:
+            raise ValueError(f"segmenter returned a dict without a 'mask' key: keys {sorted(pred)}")
+        pred = pred["mask"]
+    elif not isinstance(pred, np.ndarray) and hasattr(pred, "mask"):
+        pred = pred.mask
+    mask = np.asarray(pred)
+    if mask.shape != shape:
+        raise ValueError(f"segmenter mask has shape {mask.shape}, expected {shape}")
+    return mask.astype(bool)
+
+
+def mouth_center(estimate: PoseEstimate) -> np.ndarray:
+    """Top of the estimated bounding box along the estimated symmetry axis."""
+    return estimate.position + estimate.rotation[:, 1] * (estimate.size[0] / 2)
+
+
+def lift_stream(mask: np.ndarray, camera: Camera, source: PoseEstimate) -> np.ndarray:
+    """Mask -> 3D stream points in the world frame, on the estimated source's stream plane."""
+    R_cw = camera.rotation.T
+    R_cam = R_cw @ source.rotation
+    t_cam = R_cw @ (source.position - camera.eye)
+    g = camera.gravity_cam
+    tilt_axis = R_cam[:, 2]
+    if np.linalg.norm(tilt_axis - (tilt_axis @ g) * g) < 1e-3:
+        return np.zeros((0, 3))  # tilt axis along gravity: no stream plane (and no pour)
+    pts = lift_mask(mask, camera.K, R_cam, t_cam, g)
+    return camera_to_world(pts, camera.T_world_cam)
+
+
+def perceived_distance(
+    mask: np.ndarray, camera: Camera, source: PoseEstimate, target: PoseEstimate
+) -> tuple[np.ndarray, bool, np.ndarray]:
+    """(offset (2,), valid, stream points) from a mask and the estimated poses."""
+    stream = lift_stream(mask, camera, source)
+    offset, valid = liquid_to_target_distance(stream, mouth_center(target))
+    return offset, valid, stream

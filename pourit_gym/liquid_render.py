@@ -1,0 +1,90 @@
+"""Draws the flying liquid over a TinyRenderer frame, and its ground-truth mask.
+
+Why not sphere bodies in PyBullet: TinyRenderer's cost grows with the number of
+meshes, and it cannot make anything transparent. Here the stream is drawn from
+the particles' projections: consecutive units of the stream are joined by
+segments as wide as the stream, occluded per pixel against the scene's depth
+buffer. Transparency is a compositing step: the background behind the stream is
+displaced (the stream acts as a cylindrical lens), tinted by the liquid colour,
+and mixed with the liquid's own colour by its opacity, with a specular streak.
+Clear water is therefore visible only as distortion and highlights — the
+non-salient case the paper is about.
+
+The mask holds only liquid in flight (units inside the target are retired and
+the source's content is never drawn), i.e. liquid outside both containers.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from .camera import Camera
+from .scene_config import LiquidSpec
+
+MAX_GAP = 0.03  # m: consecutive units farther apart are drawn as separate drops
+
+
+def draw_stream(
+    camera: Camera,
+    scene_depth: np.ndarray,
+    positions: np.ndarray,
+    radii: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Coverage in [0,1] (anti-aliased, occluded) and the visible-liquid bool mask."""
+    h, w = scene_depth.shape
+    coverage = np.zeros((h, w), np.uint8)
+    if positions.shape[0] == 0:
+        return coverage.astype(np.float32), coverage.astype(bool)
+    uv, z = camera.project(positions)
+    ok = z > camera.near
+    width = np.where(ok, 2.0 * radii * camera.focal / np.where(ok, z, 1.0), 0.0)
+    seg_a = np.arange(len(positions) - 1)
+    gaps = np.linalg.norm(positions[1:] - positions[:-1], axis=1)
+    joined = (gaps < MAX_GAP) & ok[1:] & ok[:-1]
+    depth = np.full((h, w), np.inf, np.float32)
+    order = np.argsort(-z)  # far to near: nearer liquid overwrites the depth canvas
+    shift = 4
+    scale = 1 << shift
+    pts = np.round(np.nan_to_num(uv) * scale).astype(np.int64)
+    pts = np.clip(pts, -(1 << 20), 1 << 20)
+    for i in order:
+        if not ok[i]:
+            continue
+        thick = max(1, int(round(width[i])))
+        a = (int(pts[i, 0]), int(pts[i, 1]))
+        b = (int(pts[i + 1, 0]), int(pts[i + 1, 1])) if i < len(seg_a) and joined[i] else a
+        cv2.line(coverage, a, b, 255, thick, cv2.LINE_AA, shift)
+        cv2.line(depth, a, b, float(z[i]), thick, cv2.LINE_8, shift)
+    visible = depth < scene_depth + 0.003
+    cov = coverage.astype(np.float32) / 255.0 * visible
+    return cov, (cov >= 0.5)
+
+
+def composite_liquid(rgb: np.ndarray, coverage: np.ndarray, liquid: LiquidSpec) -> np.ndarray:
+    """Blend a liquid of ``liquid``'s colour/opacity over ``rgb`` where ``coverage`` > 0."""
+    ys, xs = np.nonzero(coverage > 0)
+    if ys.size == 0:
+        return rgb
+    pad = 6
+    y0, y1 = max(ys.min() - pad, 0), min(ys.max() + pad + 1, rgb.shape[0])
+    x0, x1 = max(xs.min() - pad, 0), min(xs.max() + pad + 1, rgb.shape[1])
+    img = rgb[y0:y1, x0:x1].astype(np.float32) / 255.0
+    alpha = coverage[y0:y1, x0:x1]
+    thick = cv2.GaussianBlur(alpha, (5, 5), 1.2)
+    gx = cv2.Sobel(thick, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(thick, cv2.CV_32F, 0, 1, ksize=3)
+    yy, xx = np.mgrid[0 : y1 - y0, 0 : x1 - x0].astype(np.float32)
+    k = liquid.refraction
+    behind = cv2.remap(img, xx - k * gx, yy - k * gy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    color = np.asarray(liquid.color, np.float32)
+    transmitted = behind * (0.55 + 0.45 * color) * 0.97
+    body = color * (0.7 + 0.35 * thick[..., None])
+    op = liquid.opacity
+    fresnel = (1.0 - thick)[..., None] * alpha[..., None] * 0.18 * (1.0 - op)
+    highlight = (np.clip((thick - 0.75) / 0.25, 0, 1) * (0.3 - 0.15 * op))[..., None]
+    liquid_rgb = (1.0 - op) * transmitted + op * body - fresnel + highlight
+    out = img * (1.0 - alpha[..., None]) + liquid_rgb * alpha[..., None]
+    result = rgb.copy()
+    result[y0:y1, x0:x1] = np.clip(out * 255.0 + 0.5, 0, 255).astype(np.uint8)
+    return result

@@ -1,0 +1,356 @@
+"""Scene parameters as plain data.
+
+Everything that changes how a pour looks or behaves — liquids, container
+shapes, backgrounds, camera, lighting, distractors — is a frozen dataclass, and a
+:class:`SceneConfig` is just lists of them. The built-in ``"seen"`` and
+``"unseen"`` sets mirror the paper's generalisation split (seen: water, coffee,
+tea; unseen: milk, grape juice, melon juice). A user adds a liquid or a
+background with a JSON scene file (see :func:`load_scene_file`), never by editing
+the package.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ASSETS = Path(__file__).parent / "assets"
+TEXTURES = ASSETS / "textures"
+
+Vec3 = tuple[float, float, float]
+
+
+def _check_unit_range(owner: str, name: str, value: float) -> None:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and 0.0 <= value <= 1.0):
+        raise ValueError(f"{owner}: {name} must be in [0, 1], got {value!r}")
+
+
+def _check_color(owner: str, name: str, color: tuple) -> None:
+    if len(color) != 3:
+        raise ValueError(f"{owner}: {name} must have 3 components (RGB in [0,1]), got {color!r}")
+    for c in color:
+        _check_unit_range(owner, name, c)
+
+
+@dataclass(frozen=True)
+class LiquidSpec:
+    """How a liquid looks. ``opacity`` 0 is clear water, 1 is milk-like.
+
+    ``refraction`` is the background displacement in pixels at the stream's edge
+    (the lens effect that makes clear liquids visible at all); ``flow_coefficient``
+    scales the weir discharge (thicker liquids pour slower).
+    """
+
+    name: str
+    color: Vec3
+    opacity: float
+    refraction: float = 2.0
+    flow_coefficient: float = 0.6
+
+    def __post_init__(self) -> None:
+        _check_color(f"liquid {self.name!r}", "color", self.color)
+        _check_unit_range(f"liquid {self.name!r}", "opacity", self.opacity)
+        if not 0.0 <= self.refraction <= 10.0:
+            raise ValueError(f"liquid {self.name!r}: refraction must be in [0, 10] px, got {self.refraction!r}")
+        if not 0.05 <= self.flow_coefficient <= 1.0:
+            raise ValueError(
+                f"liquid {self.name!r}: flow_coefficient must be in [0.05, 1], got {self.flow_coefficient!r}"
+            )
+
+
+@dataclass(frozen=True)
+class ContainerSpec:
+    """An axisymmetric container: outer radius profile from bottom to mouth.
+
+    ``profile`` is a list of (height, outer radius) pairs in metres with heights
+    increasing from 0 (the bottom) to the mouth. Every shape the package knows —
+    cup, glass, bottle with a neck, bowl — is a profile, so pour rate, capacity,
+    mesh and rim collisions all come from the same numbers.
+    """
+
+    name: str
+    profile: tuple[tuple[float, float], ...]
+    wall: float = 0.004
+    color: Vec3 = (0.85, 0.85, 0.9)
+
+    def __post_init__(self) -> None:
+        who = f"container {self.name!r}"
+        prof = np.asarray(self.profile, dtype=float)
+        if prof.ndim != 2 or prof.shape[1] != 2 or len(prof) < 2:
+            raise ValueError(f"{who}: profile must be >= 2 (height, radius) pairs, got {self.profile!r}")
+        if abs(prof[0, 0]) > 1e-9 or np.any(np.diff(prof[:, 0]) <= 0):
+            raise ValueError(f"{who}: profile heights must start at 0 and increase, got {prof[:, 0].tolist()}")
+        if np.any(prof[:, 1] <= self.wall) or prof[-1, 0] > 0.5 or np.any(prof[:, 1] > 0.2):
+            raise ValueError(f"{who}: radii must exceed the wall ({self.wall}) and stay < 0.2 m, heights < 0.5 m")
+        if not 0.001 <= self.wall <= 0.02:
+            raise ValueError(f"{who}: wall must be in [0.001, 0.02] m, got {self.wall!r}")
+        _check_color(who, "color", self.color)
+
+    @property
+    def height(self) -> float:
+        return float(self.profile[-1][0])
+
+    @property
+    def mouth_radius(self) -> float:
+        """Inner radius at the mouth: what liquid must pass through."""
+        return float(self.profile[-1][1]) - self.wall
+
+    @property
+    def max_radius(self) -> float:
+        return max(r for _, r in self.profile)
+
+    def outer_radius(self, z: np.ndarray) -> np.ndarray:
+        prof = np.asarray(self.profile)
+        return np.interp(z, prof[:, 0], prof[:, 1])
+
+
+@dataclass(frozen=True)
+class BackgroundSpec:
+    """Table and wall: a colour, or an image file used as a texture (path relative to the scene file)."""
+
+    name: str
+    table_color: Vec3 = (0.6, 0.5, 0.4)
+    wall_color: Vec3 = (0.8, 0.8, 0.8)
+    table_texture: str | None = None
+    wall_texture: str | None = None
+
+    def __post_init__(self) -> None:
+        _check_color(f"background {self.name!r}", "table_color", self.table_color)
+        _check_color(f"background {self.name!r}", "wall_color", self.wall_color)
+        for attr in ("table_texture", "wall_texture"):
+            path = getattr(self, attr)
+            if path is not None and not Path(path).is_file():
+                raise ValueError(f"background {self.name!r}: {attr} file not found: {path!r}")
+
+
+@dataclass(frozen=True)
+class CameraSpec:
+    """Pinhole camera opposite the robot (the paper's tripod-mounted Azure Kinect).
+
+    ``eye_jitter`` (m) perturbs the eye per episode so models don't learn one view.
+    """
+
+    eye: Vec3 = (1.25, 0.02, 0.42)
+    target: Vec3 = (0.55, 0.02, 0.2)
+    fov_deg: float = 36.0
+    width: int = 256
+    height: int = 256
+    near: float = 0.05
+    far: float = 4.0
+    eye_jitter: float = 0.02
+
+    def __post_init__(self) -> None:
+        if not (16 <= self.width <= 2048 and 16 <= self.height <= 2048):
+            raise ValueError(f"camera: width/height must be in [16, 2048], got {self.width}x{self.height}")
+        if not 5.0 <= self.fov_deg <= 120.0:
+            raise ValueError(f"camera: fov_deg must be in [5, 120], got {self.fov_deg!r}")
+        if not 0 < self.near < self.far:
+            raise ValueError(f"camera: need 0 < near < far, got near={self.near!r} far={self.far!r}")
+        if np.linalg.norm(np.subtract(self.target, self.eye)) < 1e-3:
+            raise ValueError("camera: eye and target coincide")
+
+
+@dataclass(frozen=True)
+class LightingSpec:
+    """Ranges sampled per episode: light direction jitter, ambient/diffuse strength, image gain."""
+
+    direction: Vec3 = (0.6, 0.3, 1.0)
+    direction_jitter: float = 0.5
+    ambient: tuple[float, float] = (0.45, 0.7)
+    diffuse: tuple[float, float] = (0.35, 0.6)
+    gain: tuple[float, float] = (0.85, 1.15)
+
+    def __post_init__(self) -> None:
+        for name in ("ambient", "diffuse", "gain"):
+            lo, hi = getattr(self, name)
+            if not 0 <= lo <= hi <= 2:
+                raise ValueError(f"lighting: {name} must be a range 0 <= lo <= hi <= 2, got {(lo, hi)!r}")
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    """What an episode may be drawn from. Each reset samples one of each list."""
+
+    name: str
+    liquids: tuple[LiquidSpec, ...]
+    sources: tuple[ContainerSpec, ...]
+    targets: tuple[ContainerSpec, ...]
+    backgrounds: tuple[BackgroundSpec, ...]
+    camera: CameraSpec = field(default_factory=CameraSpec)
+    lighting: LightingSpec = field(default_factory=LightingSpec)
+    distractors: tuple[int, int] = (0, 3)
+    liquid_ml: tuple[float, float] = (120.0, 180.0)
+
+    def __post_init__(self) -> None:
+        for attr in ("liquids", "sources", "targets", "backgrounds"):
+            items = getattr(self, attr)
+            if len(items) == 0:
+                raise ValueError(f"scene {self.name!r}: {attr} must not be empty")
+            names = [x.name for x in items]
+            if len(set(names)) != len(names):
+                raise ValueError(f"scene {self.name!r}: duplicate names in {attr}: {names}")
+        lo, hi = self.distractors
+        if not 0 <= lo <= hi <= 8:
+            raise ValueError(f"scene {self.name!r}: distractors must be 0 <= lo <= hi <= 8, got {self.distractors!r}")
+        lo, hi = self.liquid_ml
+        if not 10.0 <= lo <= hi <= 1000.0:
+            raise ValueError(f"scene {self.name!r}: liquid_ml must be within [10, 1000], got {self.liquid_ml!r}")
+
+    def with_camera(self, **changes: Any) -> "SceneConfig":
+        return dataclasses.replace(self, camera=dataclasses.replace(self.camera, **changes))
+
+
+def _tex(name: str) -> str:
+    return str(TEXTURES / name)
+
+
+SEEN_LIQUIDS = (
+    LiquidSpec("water", (0.86, 0.93, 1.0), 0.06, refraction=3.0, flow_coefficient=0.62),
+    LiquidSpec("coffee", (0.28, 0.16, 0.08), 0.9, refraction=1.0, flow_coefficient=0.6),
+    LiquidSpec("tea", (0.72, 0.42, 0.12), 0.45, refraction=2.0, flow_coefficient=0.62),
+)
+UNSEEN_LIQUIDS = (
+    LiquidSpec("milk", (0.96, 0.95, 0.9), 0.95, refraction=0.5, flow_coefficient=0.58),
+    LiquidSpec("grape_juice", (0.42, 0.08, 0.3), 0.75, refraction=1.5, flow_coefficient=0.58),
+    LiquidSpec("melon_juice", (0.55, 0.85, 0.35), 0.4, refraction=2.0, flow_coefficient=0.6),
+)
+
+# Source containers: held by the gripper (outer diameter < 8 cm, the Panda's max opening).
+SEEN_SOURCES = (
+    ContainerSpec("mug", ((0.0, 0.034), (0.1, 0.036)), color=(0.9, 0.9, 0.92)),
+    ContainerSpec("tall_glass", ((0.0, 0.028), (0.13, 0.035)), color=(0.7, 0.8, 0.85)),
+    ContainerSpec("bottle", ((0.0, 0.035), (0.09, 0.035), (0.115, 0.02), (0.14, 0.017)), color=(0.3, 0.55, 0.4)),
+)
+UNSEEN_SOURCES = (
+    ContainerSpec("jar", ((0.0, 0.038), (0.09, 0.038)), color=(0.85, 0.75, 0.55)),
+    ContainerSpec("flask", ((0.0, 0.037), (0.07, 0.03), (0.12, 0.022)), color=(0.6, 0.6, 0.75)),
+    ContainerSpec("carafe", ((0.0, 0.03), (0.06, 0.037), (0.12, 0.03)), color=(0.8, 0.45, 0.35)),
+)
+# Target containers: on the table or held by a person; mouths from narrow (vase) to wide (bowl).
+SEEN_TARGETS = (
+    ContainerSpec("cup", ((0.0, 0.04), (0.09, 0.046)), color=(0.95, 0.95, 0.95)),
+    ContainerSpec("bowl", ((0.0, 0.035), (0.03, 0.055), (0.065, 0.068)), color=(0.8, 0.3, 0.25)),
+    ContainerSpec("vase", ((0.0, 0.045), (0.08, 0.048), (0.12, 0.036)), color=(0.3, 0.45, 0.75)),
+)
+UNSEEN_TARGETS = (
+    ContainerSpec("beaker", ((0.0, 0.042), (0.11, 0.042)), color=(0.75, 0.85, 0.8)),
+    ContainerSpec("pot", ((0.0, 0.055), (0.08, 0.058)), color=(0.35, 0.35, 0.38)),
+    ContainerSpec("teapot_body", ((0.0, 0.05), (0.06, 0.06), (0.1, 0.038)), color=(0.9, 0.8, 0.5)),
+)
+SEEN_BACKGROUNDS = (
+    BackgroundSpec("wood_plain", (0.55, 0.4, 0.28), (0.85, 0.85, 0.8), _tex("wood.png"), None),
+    BackgroundSpec("grey_tiles", (0.5, 0.5, 0.52), (0.9, 0.9, 0.9), None, _tex("tiles.png")),
+    BackgroundSpec("white_poster", (0.85, 0.85, 0.82), (0.7, 0.75, 0.8), _tex("cloth.png"), _tex("poster.png")),
+)
+UNSEEN_BACKGROUNDS = (
+    BackgroundSpec("marble_brick", (0.8, 0.8, 0.8), (0.6, 0.35, 0.3), _tex("marble.png"), _tex("brick.png")),
+    BackgroundSpec("dark_check", (0.2, 0.22, 0.25), (0.5, 0.5, 0.5), _tex("checker.png"), None),
+    BackgroundSpec("green_stripes", (0.3, 0.45, 0.3), (0.9, 0.85, 0.7), None, _tex("stripes.png")),
+)
+
+SEEN = SceneConfig("seen", SEEN_LIQUIDS, SEEN_SOURCES, SEEN_TARGETS, SEEN_BACKGROUNDS)
+UNSEEN = SceneConfig("unseen", UNSEEN_LIQUIDS, UNSEEN_SOURCES, UNSEEN_TARGETS, UNSEEN_BACKGROUNDS)
+PRESETS: dict[str, SceneConfig] = {"seen": SEEN, "unseen": UNSEEN}
+
+_LIST_FIELDS = {
+    "liquids": LiquidSpec,
+    "sources": ContainerSpec,
+    "targets": ContainerSpec,
+    "backgrounds": BackgroundSpec,
+}
+
+
+def _kwargs(cls: type, raw: dict, where: str, base_dir: Path) -> dict[str, Any]:
+    """Validate keys against the dataclass and turn JSON lists into tuples."""
+    if not isinstance(raw, dict):
+        raise ValueError(f"{where}: expected an object, got {raw!r}")
+    known = {f.name for f in dataclasses.fields(cls)}
+    unknown = set(raw) - known
+    if unknown:
+        raise ValueError(f"{where}: unknown key(s) {sorted(unknown)}; allowed: {sorted(known)}")
+    kwargs = {}
+    for key, value in raw.items():
+        if key.endswith("_texture") and value is not None:
+            value = str((base_dir / value).resolve()) if not Path(value).is_absolute() else value
+        elif isinstance(value, list):
+            value = tuple(tuple(v) if isinstance(v, list) else v for v in value)
+        kwargs[key] = value
+    return kwargs
+
+
+def _build(cls: type, raw: dict, where: str, base_dir: Path, base: Any = None) -> Any:
+    kwargs = _kwargs(cls, raw, where, base_dir)
+    try:
+        return dataclasses.replace(base, **kwargs) if base is not None else cls(**kwargs)
+    except TypeError as exc:
+        raise ValueError(f"{where}: {exc}") from None
+
+
+def scene_from_dict(raw: dict, base_dir: Path | str = ".") -> SceneConfig:
+    """Build a scene from plain data (the JSON file's content).
+
+    ``"extends"`` names a preset (default ``"seen"``); each list given replaces
+    the preset's list, and ``"add_liquids"``/``"add_sources"``/... append to it.
+    """
+    base_dir = Path(base_dir)
+    if not isinstance(raw, dict):
+        raise ValueError(f"scene file must hold a JSON object, got {type(raw).__name__}")
+    raw = dict(raw)
+    base_name = raw.pop("extends", "seen")
+    if base_name not in PRESETS:
+        raise ValueError(f"scene 'extends' must be one of {sorted(PRESETS)}, got {base_name!r}")
+    base = PRESETS[base_name]
+    changes: dict[str, Any] = {"name": raw.pop("name", f"{base_name}+file")}
+    for key, cls in _LIST_FIELDS.items():
+        for mode in (key, f"add_{key}"):
+            if mode not in raw:
+                continue
+            items = raw.pop(mode)
+            if not isinstance(items, list):
+                raise ValueError(f"scene {mode!r} must be a list, got {items!r}")
+            built = tuple(_build(cls, it, f"scene {mode}[{i}]", base_dir) for i, it in enumerate(items))
+            current = changes.get(key, getattr(base, key)) if mode.startswith("add_") else ()
+            changes[key] = tuple(current) + built
+    if "camera" in raw:
+        changes["camera"] = _build(CameraSpec, raw.pop("camera"), "scene camera", base_dir, base.camera)
+    if "lighting" in raw:
+        changes["lighting"] = _build(LightingSpec, raw.pop("lighting"), "scene lighting", base_dir, base.lighting)
+    for key in ("distractors", "liquid_ml"):
+        if key in raw:
+            changes[key] = tuple(raw.pop(key))
+    if raw:
+        raise ValueError(f"scene file: unknown key(s) {sorted(raw)}")
+    return dataclasses.replace(base, **changes)
+
+
+def load_scene_file(path: str | Path) -> SceneConfig:
+    """Read a JSON scene file; relative texture paths are relative to the file."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"scene file not found: {str(path)!r}")
+    try:
+        raw = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"scene file {str(path)!r} is not valid JSON: {exc}") from None
+    return scene_from_dict(raw, path.parent)
+
+
+def resolve_scene(scene: "str | Path | SceneConfig | dict") -> SceneConfig:
+    """Accept a preset name, a JSON path, a dict or a SceneConfig."""
+    if isinstance(scene, SceneConfig):
+        return scene
+    if isinstance(scene, dict):
+        return scene_from_dict(scene)
+    if isinstance(scene, (str, Path)):
+        if str(scene) in PRESETS:
+            return PRESETS[str(scene)]
+        if str(scene).endswith(".json") or Path(scene).exists():
+            return load_scene_file(scene)
+        raise ValueError(f"unknown scene {str(scene)!r}: use one of {sorted(PRESETS)} or a path to a .json scene file")
+    raise ValueError(f"scene must be a preset name, a .json path, a dict or a SceneConfig, got {scene!r}")
