@@ -55,7 +55,6 @@ class Bullet:
         self.client.setGravity(0.0, 0.0, -9.81)
         self.client.setTimeStep(timestep)
         self.client.setPhysicsEngineParameter(deterministicOverlappingPairs=1)
-        self._textures: dict[str, int] = {}
 
     def close(self) -> None:
         try:
@@ -96,18 +95,6 @@ class Bullet:
 
     def set_color(self, body: int, rgba: np.ndarray, link: int = -1) -> None:
         self.client.changeVisualShape(body, link, rgbaColor=list(rgba))
-
-    def set_texture(self, body: int, path: str | None) -> None:
-        """Apply an image file as the body's texture; ``None`` removes it."""
-        if path is None:
-            self.client.changeVisualShape(body, -1, textureUniqueId=-1)
-            return
-        if path not in self._textures:
-            tex = self.client.loadTexture(path)
-            if tex < 0:
-                raise ValueError(f"could not load texture image file {path!r}")
-            self._textures[path] = tex
-        self.client.changeVisualShape(body, -1, textureUniqueId=self._textures[path], rgbaColor=[1, 1, 1, 1])
 
     def num_links(self, body: int) -> int:
         return self.client.getNumJoints(body)

@@ -55,8 +55,11 @@ class PourTable:
 
     def at(self, tilt_deg: float) -> tuple[float, float]:
         """(capacity, surface area) at ``tilt_deg``, linearly interpolated."""
-        t = float(np.clip(tilt_deg, TILT_TABLE_DEG[0], TILT_TABLE_DEG[-1]))
-        return float(np.interp(t, TILT_TABLE_DEG, self.capacity)), float(np.interp(t, TILT_TABLE_DEG, self.surface_area))
+        pos = min(max(tilt_deg, 0.0), 179.999) / 2.0  # TILT_TABLE_DEG has a 2° spacing
+        i = int(pos)
+        f = pos - i
+        cap, area = self.capacity, self.surface_area
+        return float(cap[i] + f * (cap[i + 1] - cap[i])), float(area[i] + f * (area[i + 1] - area[i]))
 
 
 def interior_points(spec: ContainerSpec, resolution: float = 0.0025) -> tuple[np.ndarray, float]:

@@ -10,6 +10,7 @@ import numpy as np
 from gymnasium import spaces
 
 from . import task
+from .backdrop import NEUTRAL, apply_textures, plane_texture
 from .bullet import Bullet
 from .camera import Camera
 from .containers import build_pour_table, capacity, revolution_mesh
@@ -22,6 +23,7 @@ from .scene_config import BackgroundSpec, ContainerSpec, LiquidSpec, SceneConfig
 from .target_motion import MOTION_MODES, TargetMotion
 
 TABLE_HEIGHT = 0.0
+WALL_X = -0.48  # the wall's front face, behind the robot
 MAX_EE_SPEED = 0.15  # m/s at |action| = 1
 MAX_TILT_RATE = 1.2  # rad/s at |action| = 1
 TILT_LIMITS = (-0.3, 2.4)  # rad
@@ -102,8 +104,9 @@ class PourEnv(gym.Env):
     (:func:`pourit_gym.task.is_success`).
 
     ## Episode End
-    Terminates when nothing is in flight and the source is empty, or the request
-    is met and the source is back below 0.5 rad tilt. Truncated by the
+    Terminates when nothing is in flight and either the source is empty, or at
+    least 2 % has been poured and the source is back below 0.5 rad tilt (one
+    pour per episode: setting the source upright ends it). Truncated by the
     registered time limit (200 steps = 20 s at 10 Hz).
 
     ## Info
@@ -139,7 +142,7 @@ class PourEnv(gym.Env):
         pose_noise: PoseNoise | None = None,
         n_units: int = 600,
         control_hz: float = 10.0,
-        physics_hz: float = 240.0,
+        physics_hz: float = 120.0,
     ) -> None:
         if motion not in MOTION_MODES:
             raise ValueError(f"unknown motion mode {motion!r}; expected one of {MOTION_MODES}")
@@ -192,7 +195,7 @@ class PourEnv(gym.Env):
         self.sim = Bullet(self.physics_dt)
         sim = self.sim
         self.table = sim.create_box(np.array([0.9, 0.9, 0.02]), np.array([0.35, 0.0, TABLE_HEIGHT - 0.02]), np.ones(4))
-        self.wall = sim.create_box(np.array([0.02, 1.6, 0.9]), np.array([-0.5, 0.0, 0.6]), np.ones(4))
+        self.wall = sim.create_box(np.array([0.02, 1.6, 0.9]), np.array([WALL_X - 0.02, 0.0, 0.6]), np.ones(4))
         self.robot = Panda(sim, np.array([0.0, 0.0, TABLE_HEIGHT]))
         self._source_bodies = {}
         self._target_bodies = {}
@@ -265,15 +268,20 @@ class PourEnv(gym.Env):
     def _apply_appearance(self, rng: np.random.Generator) -> None:
         ep, sc = self.episode, self.scene
         bg = ep.background
-        self.sim.set_texture(self.table, bg.table_texture)
-        self.sim.set_texture(self.wall, bg.wall_texture)
-        if bg.table_texture is None:
-            self.sim.set_color(self.table, np.array([*bg.table_color, 1.0]))
-        if bg.wall_texture is None:
-            self.sim.set_color(self.wall, np.array([*bg.wall_color, 1.0]))
         cam = sc.camera
         eye = np.asarray(cam.eye) + rng.uniform(-cam.eye_jitter, cam.eye_jitter, 3)
         self.camera = Camera(eye, np.asarray(cam.target, float), cam.fov_deg, cam.width, cam.height, cam.near, cam.far)
+        self._textures = []
+        x_axis, y_axis, z_axis = np.eye(3)
+        for body, color, texture, origin, u_axis, v_axis in (
+            (self.table, bg.table_color, bg.table_texture, np.array([0.0, 0.0, TABLE_HEIGHT]), x_axis, y_axis),
+            (self.wall, bg.wall_color, bg.wall_texture, np.array([WALL_X, 0.0, 0.0]), y_axis, -z_axis),
+        ):
+            if texture is None:
+                self.sim.set_color(body, np.array([*color, 1.0]))
+            else:
+                self.sim.set_color(body, np.array([NEUTRAL, NEUTRAL, NEUTRAL, 1.0]))
+                self._textures.append(plane_texture(self.camera, body, texture, origin, u_axis, v_axis))
         li = sc.lighting
         direction = np.asarray(li.direction) + rng.uniform(-li.direction_jitter, li.direction_jitter, 3)
         self._light = dict(
@@ -316,8 +324,9 @@ class PourEnv(gym.Env):
         for _ in range(self.substeps):
             self.sim.step()
             self.time += self.physics_dt
-            src_pos, src_R, tgt_pos = self._place_bodies()
-            self._liquid.step(self.physics_dt, src_pos, src_R, tgt_pos)
+            src_pos, src_R = self.robot.held_pose()
+            self._liquid.step(self.physics_dt, src_pos, src_R, self.target_motion.position(self.time))
+        self._place_bodies()  # the containers are visual-only: place them once, for the camera
         self._frame = None
         self._estimates = self._estimate()
         if self.perception != "none":
@@ -329,7 +338,7 @@ class PourEnv(gym.Env):
         )
         self._counts_prev = counts
         f = counts.fractions(n)
-        terminated = task.pour_finished(f["in_source"], f["in_flight"], f["poured"], self.pour_request, self.tilt_cmd)
+        terminated = task.pour_finished(f["in_source"], f["in_flight"], f["poured"], self.tilt_cmd)
         return self._observation(), float(reward), bool(terminated), False, self._info()
 
     # --- sensing -------------------------------------------------------------------------
@@ -355,6 +364,7 @@ class PourEnv(gym.Env):
                 cam.width, cam.height, cam.view_matrix, cam.projection_matrix, **self._light
             )
             depth = cam.linear_depth(depth_buf)
+            rgb = apply_textures(rgb, seg, self._textures)
             if self._gain != 1.0:
                 rgb = np.clip(rgb.astype(np.float32) * self._gain, 0, 255).astype(np.uint8)
             liq = self._liquid

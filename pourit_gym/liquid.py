@@ -25,6 +25,7 @@ Every unit is in exactly one state at every step, so
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -158,16 +159,15 @@ class Liquid:
         the radial and the axial outward directions (horizontal at small tilts,
         straight down when the source is upside down).
         """
-        up_b = rotation.T @ np.array([0.0, 0.0, 1.0])
-        tilt = float(np.degrees(np.arccos(np.clip(up_b[2], -1.0, 1.0))))
-        side = -np.array([up_b[0], up_b[1], 0.0])
-        norm = np.linalg.norm(side)
-        side = side / norm if norm > 1e-9 else np.array([1.0, 0.0, 0.0])
+        ux, uy, uz = rotation[2]  # world-up in the body frame
+        tilt = math.degrees(math.acos(max(-1.0, min(1.0, uz))))
+        norm = math.hypot(ux, uy)
+        sx, sy = (-ux / norm, -uy / norm) if norm > 1e-9 else (1.0, 0.0)
         spec = self.source_spec
-        lip = source_position + rotation @ (spec.mouth_radius * side + np.array([0.0, 0.0, spec.height / 2]))
-        exit_dir = rotation @ (side + np.array([0.0, 0.0, 1.0]))
-        exit_dir /= np.linalg.norm(exit_dir)
-        tangent = rotation @ np.array([-side[1], side[0], 0.0])
+        r, h = spec.mouth_radius, spec.height / 2
+        lip = source_position + rotation @ np.array([r * sx, r * sy, h])
+        exit_dir = rotation @ np.array([sx, sy, 1.0]) * (1.0 / math.sqrt(2.0))
+        tangent = rotation @ np.array([-sy, sx, 0.0])
         return tilt, lip, exit_dir, tangent
 
     def _emit(self, dt: float, source_position: np.ndarray, rotation: np.ndarray) -> None:
@@ -176,6 +176,10 @@ class Liquid:
         self._prev_lip = lip
         volume = self.n_source * self.unit_volume
         cap, area = self.table.at(tilt)
+        if volume <= cap:  # fast path: everything stays below the lip
+            self.flow_rate = 0.0
+            self._pending = 0.0
+            return
         r_m = self.source_spec.mouth_radius
         head = min(max(volume - cap, 0.0) / area, r_m)
         self.flow_rate = weir_flow(head, r_m, self.liquid.flow_coefficient) if volume > 0 else 0.0

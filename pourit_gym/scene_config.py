@@ -136,9 +136,9 @@ class CameraSpec:
     ``eye_jitter`` (m) perturbs the eye per episode so models don't learn one view.
     """
 
-    eye: Vec3 = (1.25, 0.02, 0.42)
-    target: Vec3 = (0.55, 0.02, 0.2)
-    fov_deg: float = 36.0
+    eye: Vec3 = (1.05, 0.06, 0.3)
+    target: Vec3 = (0.57, 0.06, 0.13)
+    fov_deg: float = 45.0
     width: int = 256
     height: int = 256
     near: float = 0.05

@@ -22,9 +22,12 @@ def is_success(in_target: float, spilled: float, request: float) -> bool:
     return in_target >= SUCCESS_REQUEST_FRACTION * request and spilled <= SUCCESS_MAX_SPILL
 
 
-def pour_finished(in_source: float, in_flight: float, poured: float, request: float, tilt: float) -> bool:
-    """The episode ends when nothing is in the air and either the source is empty, or the
-    request is met and the source has been set back upright."""
+MIN_POURED = 0.02  # a pour has happened once 2 % of the liquid has left the source
+
+
+def pour_finished(in_source: float, in_flight: float, poured: float, tilt: float) -> bool:
+    """The episode ends when nothing is in the air and either the source is empty, or a pour
+    has happened and the source has been set back upright (one pour per episode)."""
     if in_flight > 0.0:
         return False
-    return in_source <= 0.0 or (poured >= request and tilt < UPRIGHT_TILT)
+    return in_source <= 0.0 or (poured >= MIN_POURED and tilt < UPRIGHT_TILT)
