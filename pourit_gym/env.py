@@ -15,7 +15,9 @@ from .bullet import Bullet
 from .camera import Camera
 from .containers import build_pour_table, capacity, revolution_mesh
 from .liquid import Liquid, TargetGeometry
-from .liquid_distance import mask_from_prediction, mouth_center, perceived_distance
+from perception.geometry import liquid_to_target_distance
+
+from .liquid_distance import PlanarOffset, mask_from_prediction, mouth_center, perceived_distance
 from .liquid_render import composite_liquid, draw_stream
 from .pose_stub import PoseEstimate, PoseEstimatorStub, PoseNoise
 from .robot import Panda, matrix_to_quaternion
@@ -112,8 +114,9 @@ class PourEnv(gym.Env):
     ## Info
     ``poured``, ``in_source``, ``in_flight``, ``in_target``, ``spilled``
     (fractions; the last four sum to 1 at every step), ``is_success``,
-    ``true_distance`` (2,) the same offset from the true particles and the true
-    mouth (NaN without a stream), ``perceived_valid``, ``flow_rate_ml_s``,
+    ``true_distance`` the same offset from the true particles and the true
+    mouth, a :class:`~pourit_gym.liquid_distance.PlanarOffset` (array-like (2,),
+    NaN without a stream, NaN-equal so identical episodes have equal infos), ``perceived_valid``, ``flow_rate_ml_s``,
     ``time``, and the names of the episode's liquid, containers and background.
 
     ## Arguments
@@ -382,13 +385,10 @@ class PourEnv(gym.Env):
         offset, valid, _ = perceived_distance(mask, self.camera, self._estimates["source"], self._estimates["target"])
         self._distance = (offset, valid)
 
-    def true_distance(self) -> np.ndarray:
+    def true_distance(self) -> PlanarOffset:
         """Ground-truth offset from the true particles and the true mouth (NaN without a stream)."""
-        from perception.geometry import liquid_to_target_distance
-
-        mouth = self.target_motion.position(self.time) + np.array([0.0, 0.0, self.episode.target.height])
-        offset, valid = liquid_to_target_distance(self._liquid.flying_positions(), mouth)
-        return offset if valid else np.full(2, np.nan)
+        offset, valid = liquid_to_target_distance(self._liquid.flying_positions(), self.true_target_mouth())
+        return PlanarOffset(offset if valid else np.full(2, np.nan))
 
     def _observation(self) -> dict[str, np.ndarray]:
         est = self._estimates

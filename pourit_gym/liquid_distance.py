@@ -62,3 +62,49 @@ def perceived_distance(
     stream = lift_stream(mask, camera, source)
     offset, valid = liquid_to_target_distance(stream, mouth_center(target))
     return offset, valid, stream
+
+
+class PlanarOffset:
+    """A horizontal (dx, dy) offset in metres that may be undefined (NaN, NaN).
+
+    It behaves like a length-2 array (``np.asarray``, indexing, arithmetic with
+    arrays) but compares NaN as equal to NaN, so two identical episodes give
+    equal ``info`` dicts even when no stream exists (Gymnasium's determinism
+    check compares infos with ``==``).
+    """
+
+    __slots__ = ("_xy",)
+
+    def __init__(self, xy: np.ndarray) -> None:
+        self._xy = np.asarray(xy, dtype=np.float64).reshape(2).copy()
+        self._xy.flags.writeable = False
+
+    @property
+    def valid(self) -> bool:
+        return bool(np.all(np.isfinite(self._xy)))
+
+    def __array__(self, dtype=None, copy=None) -> np.ndarray:
+        return self._xy.astype(dtype) if dtype is not None else self._xy.copy()
+
+    def __getitem__(self, i):
+        return self._xy[i]
+
+    def __len__(self) -> int:
+        return 2
+
+    def __iter__(self):
+        return iter(self._xy.tolist())
+
+    @property
+    def shape(self) -> tuple[int]:
+        return (2,)
+
+    def __eq__(self, other: object) -> bool:
+        other_xy = np.asarray(other, dtype=np.float64) if not isinstance(other, PlanarOffset) else other._xy
+        return other_xy.shape == (2,) and bool(np.array_equal(self._xy, other_xy, equal_nan=True))
+
+    def __hash__(self) -> int:
+        return hash(tuple(np.nan_to_num(self._xy, nan=np.inf).tolist()))
+
+    def __repr__(self) -> str:
+        return f"PlanarOffset(dx={self._xy[0]:.4f}, dy={self._xy[1]:.4f})"

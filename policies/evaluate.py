@@ -1,0 +1,160 @@
+"""Run a policy over seeded episodes and summarise the results.
+
+Episodes are independent and seeded (seed, seed+1, ...), so they can be spread
+over worker processes, one simulator each; results come back in seed order and
+are identical whatever the number of workers.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass
+from typing import Any, Callable
+
+import gymnasium as gym
+import numpy as np
+
+import pourit_gym  # noqa: F401  (registers the env ids)
+
+from .base import Policy
+from .scripted import PoseOnlyPourer, VisualServoPourer
+
+POLICIES: dict[str, Callable[[], Policy]] = {"pose_only": PoseOnlyPourer, "servo": VisualServoPourer}
+
+
+@dataclass
+class EpisodeResult:
+    seed: int
+    success: bool
+    in_target: float
+    spilled: float
+    poured: float
+    request: float
+    volume_error: float  # in_target - request, fractions of the initial liquid
+    steps: int
+    sim_time: float
+    wall_time: float
+    liquid: str
+    source: str
+    target: str
+
+
+def run_episode(env: gym.Env, policy: Policy, seed: int) -> EpisodeResult:
+    t0 = time.perf_counter()
+    obs, info = env.reset(seed=seed)
+    policy.reset()
+    steps = 0
+    while True:
+        obs, _, terminated, truncated, info = env.step(policy.act(obs))
+        steps += 1
+        if terminated or truncated:
+            break
+    request = float(env.unwrapped.pour_request)
+    return EpisodeResult(
+        seed=seed,
+        success=bool(info["is_success"]),
+        in_target=info["in_target"],
+        spilled=info["spilled"],
+        poured=info["poured"],
+        request=request,
+        volume_error=info["in_target"] - request,
+        steps=steps,
+        sim_time=info["time"],
+        wall_time=time.perf_counter() - t0,
+        liquid=info["liquid"],
+        source=info["source"],
+        target=info["target"],
+    )
+
+
+def _run_chunk(args: tuple[str, str, Any, dict, list[int]]) -> list[EpisodeResult]:
+    env_id, policy_name, perception, env_kwargs, seeds = args
+    env = gym.make(env_id, perception=perception, **env_kwargs)
+    policy = make_policy(policy_name)
+    try:
+        return [run_episode(env, policy, s) for s in seeds]
+    finally:
+        env.close()
+
+
+def make_policy(name: str) -> Policy:
+    if name not in POLICIES:
+        raise ValueError(f"unknown policy {name!r}; expected one of {sorted(POLICIES)}")
+    return POLICIES[name]()
+
+
+def evaluate(
+    env_id: str,
+    policy: str | Policy,
+    episodes: int,
+    seed: int = 0,
+    perception: Any = "none",
+    workers: int = 1,
+    env_kwargs: dict | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> list[EpisodeResult]:
+    """Evaluate ``policy`` (a registered name, or a Policy object when ``workers == 1``)."""
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    env_kwargs = env_kwargs or {}
+    seeds = list(range(seed, seed + episodes))
+    if isinstance(policy, str):
+        make_policy(policy)  # fail fast on a bad name
+    elif workers != 1:
+        raise ValueError("a Policy object runs in this process only: pass workers=1 or a registered policy name")
+    if workers == 1:
+        pol = make_policy(policy) if isinstance(policy, str) else policy
+        env = gym.make(env_id, perception=perception, **env_kwargs)
+        results = []
+        try:
+            for s in seeds:
+                results.append(run_episode(env, pol, s))
+                if progress:
+                    progress(1)
+        finally:
+            env.close()
+        return results
+    chunks = [seeds[i::workers] for i in range(workers) if seeds[i::workers]]
+    results = []
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        for chunk in pool.map(_run_chunk, [(env_id, policy, perception, env_kwargs, c) for c in chunks]):
+            results.extend(chunk)
+            if progress:
+                progress(len(chunk))
+    return sorted(results, key=lambda r: r.seed)
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95 % Wilson score interval for a success rate."""
+    if n == 0:
+        return (0.0, 1.0)
+    p = successes / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def summarise(results: list[EpisodeResult]) -> dict[str, float]:
+    n = len(results)
+    k = sum(r.success for r in results)
+    lo, hi = wilson_interval(k, n)
+    return {
+        "episodes": n,
+        "success_rate": k / n,
+        "ci_low": lo,
+        "ci_high": hi,
+        "mean_spilled": float(np.mean([r.spilled for r in results])),
+        "mean_in_target": float(np.mean([r.in_target for r in results])),
+        "mean_abs_volume_error": float(np.mean([abs(r.volume_error) for r in results])),
+        "mean_sim_time": float(np.mean([r.sim_time for r in results])),
+        "mean_wall_time": float(np.mean([r.wall_time for r in results])),
+    }
+
+
+def to_records(results: list[EpisodeResult]) -> list[dict]:
+    return [asdict(r) for r in results]

@@ -1,0 +1,35 @@
+"""Shared pieces for the env tests: a deterministic pour and small envs."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+
+import pourit_gym  # noqa: F401
+from pourit_gym.pose_stub import PoseNoise
+from policies import PoseOnlyPourer
+
+EXACT_POSES = PoseNoise(translation_std=0.0, rotation_std_deg=0.0, bias_std=0.0, size_error_std=0.0)
+
+
+class OffsetPourer(PoseOnlyPourer):
+    """The pose-only pourer aiming ``offset`` metres away from where it would aim (along -y)."""
+
+    def __init__(self, offset: float) -> None:
+        super().__init__()
+        self.offset = offset
+
+    def update_correction(self, o) -> None:
+        self.correction = np.array([0.0, self.offset])
+
+
+def pour(env: gym.Env, policy, seed: int, on_step=None) -> dict:
+    obs, info = env.reset(seed=seed)
+    policy.reset()
+    for _ in range(400):
+        obs, _, terminated, truncated, info = env.step(policy.act(obs))
+        if on_step is not None:
+            on_step(env, obs, info)
+        if terminated or truncated:
+            break
+    return info
