@@ -111,13 +111,9 @@ class PoseOnlyPourer:
     def ballistic_lead(self, o: ParsedObservation) -> float:
         """Horizontal travel (toward -y) of a stream leaving the lip at the assumed speed, down to the mouth.
 
-        At the pouring tilt (~90°) liquid leaves 45° below horizontal.
+        The model assumes a horizontal exit (as at tilts up to ~90°).
         """
-        v = self.config.exit_speed
-        vh, vz = v * np.sqrt(0.5), v * np.sqrt(0.5)
-        drop = self.config.clearance
-        t = (-vz + np.sqrt(vz * vz + 2 * GRAVITY * drop)) / GRAVITY
-        return vh * t
+        return self.config.exit_speed * np.sqrt(2 * self.config.clearance / GRAVITY)
 
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         o = ParsedObservation.parse(obs)

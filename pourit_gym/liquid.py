@@ -10,8 +10,10 @@ Here the liquid is a fixed number of equal *units* of volume:
   leaves at the weir discharge of a circular lip,
   ``Q = C_d·(π/4)·√(2g)·√(2r)·h²`` (capped by the flow of a mouth running
   half full, air entering through the other half, ``½·C_d·πr²·√(2gh)``) — so the rate follows geometry, tilt and fill level.
-* **In flight** a unit is a particle leaving the lip at ``√(2gh)`` plus the
-  lip's own velocity, integrated exactly for ballistic motion.
+* **In flight** a unit is a particle leaving the lip at ``0.9·√(2gh)`` plus
+  the lip's own velocity — horizontally toward the spout side up to 90° of
+  tilt, turning to straight down at 180° — integrated exactly as ballistic
+  motion.
 * **Collisions** with the target are analytic on its profile: crossing the
   mouth plane inside the inner radius lands the unit in the target; crossing it
   on the rim splashes (bounces up with a random radial kick, so it may fall in or
@@ -155,18 +157,27 @@ class Liquid:
     def _spout(self, source_position: np.ndarray, rotation: np.ndarray) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
         """Tilt (deg), world lip point, exit direction and the lip's tangent (world).
 
-        The lip is the lowest point of the mouth circle; liquid leaves it between
-        the radial and the axial outward directions (horizontal at small tilts,
-        straight down when the source is upside down).
+        The lip is the lowest point of the mouth circle (the mouth's centre once
+        the source is upside down). Liquid leaves it horizontally toward the
+        spout side up to 90° of tilt, turning to straight down at 180°.
         """
         ux, uy, uz = rotation[2]  # world-up in the body frame
         tilt = math.degrees(math.acos(max(-1.0, min(1.0, uz))))
         norm = math.hypot(ux, uy)
         sx, sy = (-ux / norm, -uy / norm) if norm > 1e-9 else (1.0, 0.0)
         spec = self.source_spec
-        r, h = spec.mouth_radius, spec.height / 2
-        lip = source_position + rotation @ np.array([r * sx, r * sy, h])
-        exit_dir = rotation @ np.array([sx, sy, 1.0]) * (1.0 / math.sqrt(2.0))
+        r = spec.mouth_radius * min(1.0, math.sin(math.radians(tilt)) * 2.0) if tilt > 90.0 else spec.mouth_radius
+        lip = source_position + rotation @ np.array([r * sx, r * sy, spec.height / 2])
+        axis = rotation[:, 2]
+        ah = math.hypot(axis[0], axis[1])
+        if ah > 1e-9:
+            hx, hy = axis[0] / ah, axis[1] / ah
+        else:
+            side_w = rotation @ np.array([sx, sy, 0.0])
+            hn = max(math.hypot(side_w[0], side_w[1]), 1e-9)
+            hx, hy = side_w[0] / hn, side_w[1] / hn
+        phi = math.radians(min(max(tilt - 90.0, 0.0), 90.0))
+        exit_dir = np.array([math.cos(phi) * hx, math.cos(phi) * hy, -math.sin(phi)])
         tangent = rotation @ np.array([-sy, sx, 0.0])
         return tilt, lip, exit_dir, tangent
 

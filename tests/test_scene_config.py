@@ -1,0 +1,87 @@
+"""Scene parameters as data: presets, user scene files, and their errors."""
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from pourit_gym.env import PourEnv
+from pourit_gym.scene_config import PRESETS, LiquidSpec, load_scene_file
+from tests.helpers import EXACT_POSES, pour
+from policies import PoseOnlyPourer
+
+
+def test_presets_split_seen_and_unseen():
+    seen, unseen = PRESETS["seen"], PRESETS["unseen"]
+    assert {l.name for l in seen.liquids} == {"water", "coffee", "tea"}
+    assert {l.name for l in unseen.liquids} == {"milk", "grape_juice", "melon_juice"}
+    for attr in ("sources", "targets", "backgrounds"):
+        a, b = getattr(seen, attr), getattr(unseen, attr)
+        assert len(a) == len(b) == 3
+        assert not {x.name for x in a} & {x.name for x in b}
+
+
+def test_user_defined_liquid_and_background_from_a_scene_file_render(tmp_path):
+    tex = np.zeros((16, 16, 3), np.uint8)
+    tex[::2] = (0, 0, 255)
+    cv2.imwrite(str(tmp_path / "stripes.png"), tex)
+    scene = {
+        "extends": "seen",
+        "liquids": [{"name": "orange_juice", "color": [1.0, 0.55, 0.05], "opacity": 1.0, "refraction": 0.0}],
+        "add_backgrounds": [{"name": "red_wall", "wall_texture": "stripes.png", "table_color": [0.2, 0.2, 0.2]}],
+    }
+    path = tmp_path / "scene.json"
+    path.write_text(json.dumps(scene))
+    cfg = load_scene_file(path)
+    assert [l.name for l in cfg.liquids] == ["orange_juice"]
+    assert cfg.backgrounds[-1].wall_texture == str((tmp_path / "stripes.png").resolve())
+
+    env = PourEnv(scene=str(path), perception="none", render_mode="rgb_array", pose_noise=EXACT_POSES)
+    colours = []
+
+    def record(env, obs, info):
+        f = env.render_frame()
+        if f.liquid_mask.sum() > 10:
+            colours.append(f.rgb[f.liquid_mask].mean(axis=0))
+
+    info = pour(env, PoseOnlyPourer(), seed=0, on_step=record)
+    assert info["liquid"] == "orange_juice"
+    assert colours
+    r, g, b = np.mean(colours, axis=0)
+    assert r > g > b and r > 120  # the user's orange, not a built-in liquid
+    env.close()
+
+
+@pytest.mark.parametrize(
+    "raw, message",
+    [
+        ({"liquids": [{"name": "x", "color": [2, 0, 0], "opacity": 0.5}]}, "color"),
+        ({"liquids": [{"name": "x", "color": [1, 0, 0], "opacity": 0.5, "sparkle": 1}]}, "sparkle"),
+        ({"extends": "mars"}, "mars"),
+        ({"liquids": []}, "liquids must not be empty"),
+        ({"backgrounds": [{"name": "b", "wall_texture": "missing.png"}]}, "missing.png"),
+        ({"targets": [{"name": "t", "profile": [[0.0, 0.04], [0.0, 0.05]]}]}, "increase"),
+        ({"camera": {"width": 3}}, "width"),
+        ({"colour": 1}, "colour"),
+    ],
+)
+def test_bad_scene_files_name_the_bad_value(tmp_path, raw, message):
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps(raw))
+    with pytest.raises(ValueError, match=message):
+        load_scene_file(path)
+
+
+def test_missing_or_corrupt_scene_file_is_a_clear_error(tmp_path):
+    with pytest.raises(ValueError, match="not found"):
+        load_scene_file(tmp_path / "nope.json")
+    p = tmp_path / "broken.json"
+    p.write_text("{not json")
+    with pytest.raises(ValueError, match="not valid JSON"):
+        load_scene_file(p)
+
+
+def test_liquid_spec_validates_opacity():
+    with pytest.raises(ValueError, match="opacity"):
+        LiquidSpec("x", (0.5, 0.5, 0.5), 1.5)
