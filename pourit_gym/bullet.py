@@ -99,6 +99,10 @@ class Bullet:
     def num_links(self, body: int) -> int:
         return self.client.getNumJoints(body)
 
+    def get_pose(self, body: int) -> tuple[np.ndarray, np.ndarray]:
+        pos, quat = self.client.getBasePositionAndOrientation(body)
+        return np.array(pos), np.array(quat)
+
     def set_pose(self, body: int, position: np.ndarray, quaternion: np.ndarray) -> None:
         self.client.resetBasePositionAndOrientation(body, list(position), list(quaternion))
 

@@ -1,0 +1,89 @@
+"""Simulator speed: simulated seconds per wall-clock second over full pouring episodes.
+
+    python -m benchmarks.sim_speed --episodes 6 --json results/sim_speed.json
+
+Three loops, each running the pose-only pourer over the same seeded episodes:
+
+(a) physics only — ``env.step`` with ``perception="none"`` and no rendering
+    (robot dynamics, IK, liquid particles);
+(b) physics + rendering — (a) plus one 256² camera frame per 10 Hz control step
+    (TinyRenderer, textured backdrop, liquid compositing, ground-truth mask);
+(c) full loop — ``env.step`` with ``perception="oracle"`` (render, mask,
+    skeleton, ray–plane lifting, distance) every step.
+
+Targets on the 2-core reference machine: (a) ≥ 10×, (b) ≥ 3×, (c) ≥ 2× real time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+from pathlib import Path
+
+import gymnasium as gym
+
+import pourit_gym  # noqa: F401
+from policies import PoseOnlyPourer
+
+TARGETS = {"physics": 10.0, "physics+render": 3.0, "full_oracle": 2.0}
+
+
+def measure(mode: str, env_id: str, episodes: int, seed: int) -> dict:
+    perception = "oracle" if mode == "full_oracle" else "none"
+    env = gym.make(env_id, perception=perception)
+    sim = env.unwrapped
+    policy = PoseOnlyPourer()
+    sim_time = wall = 0.0
+    steps = 0
+    for ep in range(episodes):
+        obs, _ = env.reset(seed=seed + ep)
+        policy.reset()
+        t0 = time.perf_counter()
+        while True:
+            obs, _, term, trunc, info = env.step(policy.act(obs))
+            if mode == "physics+render":
+                sim.render_frame()
+            steps += 1
+            if term or trunc:
+                break
+        wall += time.perf_counter() - t0
+        sim_time += info["time"]
+    env.close()
+    return {
+        "mode": mode,
+        "episodes": episodes,
+        "steps": steps,
+        "sim_seconds": sim_time,
+        "wall_seconds": wall,
+        "realtime_factor": sim_time / wall,
+        "target": TARGETS[mode],
+        "meets_target": sim_time / wall >= TARGETS[mode],
+    }
+
+
+def main(argv: list[str] | None = None) -> list[dict]:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--episodes", type=int, default=6, help="episodes per loop (default: 6)")
+    parser.add_argument("--env", default="PourIt/PourStatic-v0", help="env id (default: PourIt/PourStatic-v0)")
+    parser.add_argument("--seed", type=int, default=0, help="first episode seed (default: 0)")
+    parser.add_argument("--json", type=Path, default=None, help="write the results as JSON here")
+    args = parser.parse_args(argv)
+    rows = [measure(mode, args.env, args.episodes, args.seed) for mode in TARGETS]
+    print(f"Simulator speed on {platform.processor() or platform.machine()} ({args.env}, {args.episodes} episodes)")
+    print("| loop | sim s | wall s | × real time | target | met |")
+    print("|---|---:|---:|---:|---:|:---:|")
+    for r in rows:
+        print(
+            f"| {r['mode']} | {r['sim_seconds']:.1f} | {r['wall_seconds']:.1f} | {r['realtime_factor']:.1f} "
+            f"| ≥ {r['target']:.0f} | {'yes' if r['meets_target'] else 'NO'} |"
+        )
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({"env": args.env, "machine": platform.platform(), "rows": rows}, indent=2))
+    return rows
+
+
+if __name__ == "__main__":
+    main()
