@@ -82,7 +82,7 @@ def composite_liquid(rgb: np.ndarray, coverage: np.ndarray, liquid: LiquidSpec) 
     body = color * (0.7 + 0.35 * thick[..., None])
     op = liquid.opacity
     fresnel = (1.0 - thick)[..., None] * alpha[..., None] * 0.18 * (1.0 - op)
-    highlight = (np.clip((thick - 0.75) / 0.25, 0, 1) * (0.3 - 0.15 * op))[..., None]
+    highlight = (np.clip((thick - 0.85) / 0.15, 0, 1) * (0.12 + 0.08 * op))[..., None]
     liquid_rgb = (1.0 - op) * transmitted + op * body - fresnel + highlight
     out = img * (1.0 - alpha[..., None]) + liquid_rgb * alpha[..., None]
     result = rgb.copy()

@@ -1,0 +1,178 @@
+"""``pourit``: the command line.
+
+    pourit bench                  # the main job: policies x scenes, a success table
+    pourit evaluate --policy servo --perception oracle --scene linear --episodes 20
+    pourit demo --video pour.mp4  # one episode as a video with the liquid mask and lifted stream
+    pourit speed                  # simulator speed (benchmarks/sim_speed.py)
+
+User mistakes (unknown policy, bad scene file, bad value) end with one line on
+stderr and exit status 2, not a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+SCENES = {"static": "PourIt/PourStatic-v0", "linear": "PourIt/PourLinear-v0", "random": "PourIt/PourRandom-v0"}
+SCENE_LABELS = {"static": "Static", "linear": "Dym.(L)", "random": "Dym.(R)"}
+BENCH_METHODS = (("pose_only", "none", "Pose only (SAR-Net style)"), ("servo", "oracle", "Visual servo, oracle mask"))
+
+
+class UserError(Exception):
+    """A mistake in the command line or its inputs: reported in one line."""
+
+
+def _progress(total: int, desc: str):
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="ep", dynamic_ncols=True, file=sys.stderr)
+
+
+def _env_kwargs(args: argparse.Namespace) -> dict:
+    kw = {}
+    if getattr(args, "scene_file", None):
+        from .scene_config import load_scene_file
+
+        kw["scene"] = load_scene_file(args.scene_file)
+    return kw
+
+
+def _format_rate(s: dict) -> str:
+    return f"{100 * s['success_rate']:.1f} [{100 * s['ci_low']:.0f}–{100 * s['ci_high']:.0f}]"
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from policies.evaluate import evaluate, summarise
+
+    scenes = list(SCENES)
+    total = len(BENCH_METHODS) * len(scenes) * args.episodes
+    table: dict[str, dict[str, dict]] = {}
+    t0 = time.perf_counter()
+    with _progress(total, "bench") as bar:
+        for policy, perception, label in BENCH_METHODS:
+            table[label] = {}
+            for scene in scenes:
+                res = evaluate(
+                    SCENES[scene], policy, args.episodes, seed=args.seed, perception=perception,
+                    workers=args.workers, env_kwargs=_env_kwargs(args), progress=bar.update,
+                )
+                table[label][scene] = summarise(res)
+    elapsed = time.perf_counter() - t0
+    print(f"\nPouring success rate, % [95% Wilson interval], {args.episodes} episodes per cell, seeds {args.seed}..")
+    print("| method | " + " | ".join(SCENE_LABELS[s] for s in scenes) + " | mean spill % |")
+    print("|---|" + "---:|" * len(scenes) + "---:|")
+    for label, row in table.items():
+        spill = np.mean([row[s]["mean_spilled"] for s in scenes]) * 100
+        print(f"| {label} | " + " | ".join(_format_rate(row[s]) for s in scenes) + f" | {spill:.1f} |")
+    print(f"\n{elapsed:.0f} s on {platform.machine()} with {args.workers} worker(s)")
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({"episodes": args.episodes, "seed": args.seed, "table": table}, indent=2))
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from policies.evaluate import evaluate, summarise, to_records
+
+    with _progress(args.episodes, f"{args.policy}/{args.perception}/{args.scene}") as bar:
+        res = evaluate(
+            SCENES[args.scene], args.policy, args.episodes, seed=args.seed, perception=args.perception,
+            workers=args.workers, env_kwargs=_env_kwargs(args), progress=bar.update,
+        )
+    s = summarise(res)
+    print(
+        f"{args.policy} ({args.perception}) on {SCENE_LABELS[args.scene]}: success {_format_rate(s)} %, "
+        f"spilled {100 * s['mean_spilled']:.1f} %, |volume error| {100 * s['mean_abs_volume_error']:.1f} %"
+    )
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        with args.out.open("w") as f:
+            for rec in to_records(res):
+                f.write(json.dumps(rec) + "\n")
+        print(f"per-episode results: {args.out}")
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from .demo import record_demo
+
+    path = record_demo(SCENES[args.scene], args.video, seed=args.seed, policy=args.policy, env_kwargs=_env_kwargs(args))
+    print(f"wrote {path}")
+    return 0
+
+
+def cmd_speed(args: argparse.Namespace) -> int:
+    from benchmarks import sim_speed
+
+    argv = ["--episodes", str(args.episodes), "--seed", str(args.seed)]
+    if args.json:
+        argv += ["--json", str(args.json)]
+    sim_speed.main(argv)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    fmt = argparse.ArgumentDefaultsHelpFormatter
+    parser = argparse.ArgumentParser(prog="pourit", description="PourIt! gym: simulated vision-based robotic pouring.")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def common(p: argparse.ArgumentParser, episodes: int) -> None:
+        p.add_argument("--seed", type=int, default=0, help="first episode seed")
+        p.add_argument("--episodes", type=int, default=episodes, help="episodes (per cell)")
+        p.add_argument("--scene-file", type=Path, default=None, help="JSON scene file with your own assets")
+
+    p = sub.add_parser("bench", help="short benchmark: policies x scenes, success table", formatter_class=fmt)
+    common(p, 5)
+    p.add_argument("--workers", type=int, default=2, help="worker processes")
+    p.add_argument("--json", type=Path, default=None, help="also write the table as JSON")
+    p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("evaluate", help="evaluate one policy in one scene", formatter_class=fmt)
+    common(p, 10)
+    p.add_argument("--policy", default="servo", help="pose_only or servo")
+    p.add_argument("--perception", default="oracle", help="oracle or none")
+    p.add_argument("--scene", default="static", choices=sorted(SCENES), help="target motion")
+    p.add_argument("--workers", type=int, default=2, help="worker processes")
+    p.add_argument("--out", type=Path, default=None, help="per-episode results as JSON lines")
+    p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("demo", help="record one episode as a video", formatter_class=fmt)
+    p.add_argument("--video", type=Path, default=Path("pour.mp4"), help="output .mp4 (or .png for a contact strip)")
+    p.add_argument("--scene", default="static", choices=sorted(SCENES), help="target motion")
+    p.add_argument("--policy", default="servo", help="pose_only or servo")
+    p.add_argument("--seed", type=int, default=0, help="episode seed")
+    p.add_argument("--scene-file", type=Path, default=None, help="JSON scene file with your own assets")
+    p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("speed", help="simulator speed benchmark", formatter_class=fmt)
+    p.add_argument("--episodes", type=int, default=6, help="episodes per loop")
+    p.add_argument("--seed", type=int, default=0, help="first episode seed")
+    p.add_argument("--json", type=Path, default=None, help="also write JSON")
+    p.set_defaults(func=cmd_speed)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if getattr(args, "episodes", 1) < 1:
+        print(f"pourit: error: --episodes must be >= 1, got {args.episodes}", file=sys.stderr)
+        return 2
+    if getattr(args, "workers", 1) < 1:
+        print(f"pourit: error: --workers must be >= 1, got {args.workers}", file=sys.stderr)
+        return 2
+    try:
+        return args.func(args)
+    except (UserError, ValueError, FileNotFoundError) as exc:
+        print(f"pourit: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

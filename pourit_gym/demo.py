@@ -1,0 +1,69 @@
+"""Record one episode as a video: the camera frame, the liquid mask outline, and the
+3D stream lifted from it projected back into the image (green) next to the true
+particles (red), with the perceived and true distances printed."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import gymnasium as gym
+import numpy as np
+
+from .liquid_distance import lift_stream
+
+
+def annotate(env, obs: dict, info: dict) -> np.ndarray:
+    u = env.unwrapped
+    frame = u.render_frame()
+    img = frame.rgb.copy()
+    cnts, _ = cv2.findContours(frame.liquid_mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    cv2.drawContours(img, cnts, -1, (255, 255, 0), 1)
+    stream = lift_stream(frame.liquid_mask, u.camera, u._estimates["source"])
+    for pts, colour in ((u.liquid.flying_positions(), (255, 60, 60)), (stream, (60, 255, 60))):
+        if len(pts):
+            uv, z = u.camera.project(pts)
+            for x, y in uv[z > 0]:
+                cv2.circle(img, (int(round(x)), int(round(y))), 1, colour, -1)
+    big = cv2.resize(img, (img.shape[1] * 2, img.shape[0] * 2), interpolation=cv2.INTER_NEAREST)
+    d = obs["liquid_distance"]
+    lines = [
+        f"t={info['time']:.1f}s  in target {100 * info['in_target']:.0f}%  spilled {100 * info['spilled']:.0f}%",
+        f"perceived dy={d[1] * 100:+.1f}cm" if d[2] > 0 else "perceived: no stream",
+        f"true dy={info['true_distance'][1] * 100:+.1f}cm" if np.isfinite(info["true_distance"][1]) else "",
+    ]
+    for i, text in enumerate(lines):
+        cv2.putText(big, text, (6, 16 + 16 * i), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1, cv2.LINE_AA)
+    return big
+
+
+def record_demo(env_id: str, path: Path, seed: int = 0, policy: str = "servo", env_kwargs: dict | None = None) -> Path:
+    from policies.evaluate import make_policy
+
+    pol = make_policy(policy)
+    env = gym.make(env_id, perception="oracle", **(env_kwargs or {}))
+    obs, info = env.reset(seed=seed)
+    pol.reset()
+    frames = [annotate(env, obs, info)]
+    while True:
+        obs, _, term, trunc, info = env.step(pol.act(obs))
+        frames.append(annotate(env, obs, info))
+        if term or trunc:
+            break
+    env.close()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.suffix.lower() == ".png":
+        pick = np.linspace(0, len(frames) - 1, 6).astype(int)
+        cv2.imwrite(str(path), np.concatenate([frames[i] for i in pick], axis=1)[..., ::-1])
+        return path
+    if path.suffix.lower() != ".mp4":
+        raise ValueError(f"--video must end in .mp4 or .png, got {str(path)!r}")
+    h, w = frames[0].shape[:2]
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 10, (w, h))
+    if not writer.isOpened():
+        raise ValueError(f"could not open a video writer for {str(path)!r}")
+    for f in frames:
+        writer.write(f[..., ::-1])
+    writer.release()
+    return path
