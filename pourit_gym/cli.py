@@ -51,6 +51,7 @@ def _format_rate(s: dict) -> str:
 def cmd_bench(args: argparse.Namespace) -> int:
     from policies.evaluate import evaluate, summarise
 
+    kwargs = _env_kwargs(args)
     scenes = list(SCENES)
     total = len(BENCH_METHODS) * len(scenes) * args.episodes
     table: dict[str, dict[str, dict]] = {}
@@ -61,7 +62,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
             for scene in scenes:
                 res = evaluate(
                     SCENES[scene], policy, args.episodes, seed=args.seed, perception=perception,
-                    workers=args.workers, env_kwargs=_env_kwargs(args), progress=bar.update,
+                    workers=args.workers, env_kwargs=kwargs, progress=bar.update,
                 )
                 table[label][scene] = summarise(res)
     elapsed = time.perf_counter() - t0
@@ -78,13 +79,23 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_evaluate(args: argparse.Namespace) -> int:
-    from policies.evaluate import evaluate, summarise, to_records
+def _check_choice(flag: str, value: str, allowed) -> None:
+    if value not in allowed:
+        raise UserError(f"unknown {flag} {value!r}; expected one of {sorted(allowed)}")
 
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from policies.evaluate import POLICIES, evaluate, summarise, to_records
+
+    from .env import PERCEPTION_NAMES
+
+    _check_choice("--policy", args.policy, POLICIES)
+    _check_choice("--perception", args.perception, PERCEPTION_NAMES)
+    kwargs = _env_kwargs(args)
     with _progress(args.episodes, f"{args.policy}/{args.perception}/{args.scene}") as bar:
         res = evaluate(
             SCENES[args.scene], args.policy, args.episodes, seed=args.seed, perception=args.perception,
-            workers=args.workers, env_kwargs=_env_kwargs(args), progress=bar.update,
+            workers=args.workers, env_kwargs=kwargs, progress=bar.update,
         )
     s = summarise(res)
     print(
@@ -101,8 +112,11 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
+    from policies.evaluate import POLICIES
+
     from .demo import record_demo
 
+    _check_choice("--policy", args.policy, POLICIES)
     path = record_demo(SCENES[args.scene], args.video, seed=args.seed, policy=args.policy, env_kwargs=_env_kwargs(args))
     print(f"wrote {path}")
     return 0

@@ -1,0 +1,91 @@
+"""Camera frames: layered rendering, transparency, camera model."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from pourit_gym.backdrop import apply_textures
+from pourit_gym.env import PourEnv
+from pourit_gym.scene_config import SEEN, UNSEEN
+from policies import PoseOnlyPourer
+from tests.helpers import EXACT_POSES
+
+
+def _mid_pour(scene, seed=2):
+    env = PourEnv(scene=scene, perception="none", pose_noise=EXACT_POSES)
+    obs, info = env.reset(seed=seed)
+    pol = PoseOnlyPourer()
+    pol.reset()
+    for _ in range(200):
+        obs, _, _, _, info = env.step(pol.act(obs))
+        if info["in_flight"] > 0 and info["poured"] > 0.25:
+            return env
+    raise AssertionError("no stream")
+
+
+def test_layered_render_equals_a_single_full_render():
+    env = _mid_pour(UNSEEN)
+    frame = env.render_frame()
+    cam = env.camera
+    rgb, depth_buf, seg = env.sim.render(cam.width, cam.height, cam.view_matrix, cam.projection_matrix, **env._light)
+    full = apply_textures(rgb, seg, env._textures)
+    full = np.clip(full.astype(np.float32) * env._gain, 0, 255).astype(np.uint8)
+    np.testing.assert_array_equal(seg, frame.segmentation)
+    np.testing.assert_allclose(cam.linear_depth(depth_buf), frame.depth, rtol=1e-6)
+    dry = frame.rgb[~(frame.liquid_mask | (_coverage(env) > 0))]
+    np.testing.assert_array_equal(full[~(frame.liquid_mask | (_coverage(env) > 0))], dry)
+    env.close()
+
+
+def _coverage(env):
+    from pourit_gym.liquid_render import draw_stream
+
+    f = env.render_frame()
+    cov, _ = draw_stream(env.camera, f.depth, env.liquid.flying_positions(), env.liquid.radius[env.liquid.fly])
+    return cov
+
+
+def _only(liquid_name, base=SEEN):
+    return dataclasses.replace(base, liquids=tuple(x for x in base.liquids if x.name == liquid_name))
+
+
+def test_clear_liquid_shows_the_background_and_opaque_liquid_hides_it():
+    """Same seed, same trajectory: water's stream pixels stay close to what is behind them, coffee's don't."""
+    diffs = {}
+    for name in ("water", "coffee"):
+        env = _mid_pour(_only(name))
+        f = env.render_frame()
+        assert f.liquid_mask.sum() > 20
+        env._liquid.fly = env._liquid.fly[:0]  # the same frame without the liquid: the background behind it
+        env._frame = None
+        behind = env.render_frame().rgb
+        d = np.abs(f.rgb.astype(float) - behind.astype(float))[f.liquid_mask].mean()
+        diffs[name] = d
+        env.close()
+    assert diffs["water"] < 0.5 * diffs["coffee"]
+    assert diffs["water"] > 1.0  # but water is not invisible: tint, distortion, highlights
+
+
+def test_projection_matches_the_renderer():
+    env = PourEnv(perception="none")
+    env.reset(seed=0)
+    f = env.render_frame()
+    tgt = env.true_target_mouth() - np.array([0, 0, env.episode.target.height / 2])
+    uv, z = env.camera.project(tgt[None])
+    u, v = np.round(uv[0]).astype(int)
+    assert f.segmentation[v, u] == env._target_body
+    assert f.depth[v, u] == pytest.approx(z[0], abs=0.06)  # the target's surface is in front of its axis
+    env.close()
+
+
+def test_intrinsics_follow_the_camera_spec():
+    env = PourEnv(perception="none")
+    env.reset(seed=0)
+    K = env.camera.K
+    f = 0.5 * 256 / np.tan(np.radians(SEEN.camera.fov_deg) / 2)
+    np.testing.assert_allclose(K, [[f, 0, 127.5], [0, f, 127.5], [0, 0, 1]])
+    R = env.camera.T_world_cam[:3, :3]
+    np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
+    assert env.camera.gravity_cam @ np.array([0, 1, 0]) > 0.8  # image "down" is roughly gravity
+    env.close()
