@@ -8,15 +8,49 @@ API with numpy arrays instead of pybullet's tuples.
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import hashlib
 import os
+import sys
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
-import pybullet as pb
-import pybullet_data
-from pybullet_utils import bullet_client
+
+
+def _flush_c_stdio() -> None:
+    try:
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError):
+        pass
+
+
+@contextlib.contextmanager
+def _quiet_stdout() -> Iterator[None]:
+    """Silence what the C library prints on stdout (``argv[0]=``, the build time) at import and connect."""
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):
+        yield
+        return
+    sys.stdout.flush()
+    saved = os.dup(fd)
+    try:
+        with open(os.devnull, "w") as devnull:
+            os.dup2(devnull.fileno(), fd)
+            yield
+            _flush_c_stdio()  # C's buffer must empty into /dev/null, not into the restored stdout
+    finally:
+        os.dup2(saved, fd)
+        os.close(saved)
+
+
+with _quiet_stdout():
+    import pybullet as pb
+    import pybullet_data
+    from pybullet_utils import bullet_client
 
 PANDA_ARM_JOINTS = (0, 1, 2, 3, 4, 5, 6)
 PANDA_FINGER_JOINTS = (9, 10)
@@ -50,7 +84,8 @@ class Bullet:
     """A private PyBullet world: bodies, the Panda, IK and the TinyRenderer camera."""
 
     def __init__(self, timestep: float) -> None:
-        self.client = bullet_client.BulletClient(connection_mode=pb.DIRECT)
+        with _quiet_stdout():
+            self.client = bullet_client.BulletClient(connection_mode=pb.DIRECT)
         self.client.setAdditionalSearchPath(pybullet_data.getDataPath())
         self.client.setGravity(0.0, 0.0, -9.81)
         self.client.setTimeStep(timestep)
