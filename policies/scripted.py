@@ -85,7 +85,7 @@ class PourerConfig:
     position_gain: float = 2.0  # 1/s
     approach_tolerance: float = 0.01  # m
     stop_anticipation: float = 0.35  # s of flow still to come after the stop decision
-    servo_gain: float = 0.6  # fraction of the perceived offset corrected per step
+    servo_gain: float = 0.2  # fraction of the perceived offset corrected per step
     servo_limit: float = 0.08  # m: largest correction of the pouring point
 
 

@@ -51,9 +51,21 @@ def plane_texture(
     safe = np.where(np.abs(denom) > 1e-9, denom, 1e-9)
     kappa = ((origin - camera.eye) @ normal) / safe
     hits = camera.eye + rays * kappa[..., None]
-    uu = ((hits - origin) @ u_axis / TILE) % 1.0 * tex.shape[1]
-    vv = ((hits - origin) @ v_axis / TILE) % 1.0 * tex.shape[0]
-    image = cv2.remap(tex, uu.astype(np.float32), vv.astype(np.float32), cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+    uu = (hits - origin) @ u_axis / TILE * tex.shape[1]
+    vv = (hits - origin) @ v_axis / TILE * tex.shape[0]
+    # texels per pixel: far away one pixel covers many texels, so sample a blurred level (mip-mapping)
+    footprint = np.maximum(np.hypot(*np.gradient(uu)), np.hypot(*np.gradient(vv)))
+    level = np.clip(np.floor(np.log2(np.maximum(footprint, 1.0))), 0, 4).astype(int)
+    image = np.zeros((h, w, 3), np.float32)
+    for lv in range(5):
+        sel = level == lv
+        if not sel.any():
+            continue
+        tex_lv = cv2.GaussianBlur(tex, (0, 0), 0.5 * 2**lv) if lv else tex
+        mu = (uu % tex.shape[1]).astype(np.float32)
+        mv = (vv % tex.shape[0]).astype(np.float32)
+        sampled = cv2.remap(tex_lv, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+        image[sel] = sampled[sel]
     return PlaneTexture(body, image)
 
 

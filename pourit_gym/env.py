@@ -14,7 +14,7 @@ from .backdrop import NEUTRAL, apply_textures, plane_texture
 from .bullet import Bullet
 from .camera import Camera
 from .containers import build_pour_table, capacity, revolution_mesh
-from .liquid import Liquid, TargetGeometry
+from .liquid import Liquid, TargetGeometry, Tap
 from perception.geometry import liquid_to_target_distance
 
 from .liquid_distance import PlanarOffset, mask_from_prediction, mouth_center, perceived_distance
@@ -32,6 +32,7 @@ TILT_LIMITS = (-0.3, 2.4)  # rad
 WORKSPACE_LOW = np.array([0.3, -0.35, TABLE_HEIGHT + 0.1])
 WORKSPACE_HIGH = np.array([0.8, 0.45, 0.6])
 N_DISTRACTORS = 4
+FAUCET_HEIGHT = 0.3
 PARKED = np.array([0.0, 0.0, -5.0])
 PERCEPTION_NAMES = ("oracle", "none")
 
@@ -211,6 +212,7 @@ class PourEnv(gym.Env):
             self._target_bodies[spec.name] = sim.create_mesh(v, f, np.array([*spec.color, 1.0]))
         self._pour_tables = {s.name: build_pour_table(s) for s in self.scene.sources}
         self._capacities = {s.name: capacity(s) for s in self.scene.sources + self.scene.targets}
+        self._faucet = sim.create_cylinder(0.012, FAUCET_HEIGHT, PARKED, np.array([0.55, 0.57, 0.6, 1.0]))
         self._distractors = []
         for i in range(N_DISTRACTORS):
             if i % 2:
@@ -221,13 +223,35 @@ class PourEnv(gym.Env):
 
     # --- episode -------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start an episode. ``options`` (for data collection):
+
+        * ``"liquid_ml"``: override the sampled volume; ``0`` gives an *empty* source
+          (every random draw is the same as with liquid, so replaying the same
+          actions replays the same trajectory and images, minus the liquid);
+        * ``"tap"``: ``True``/``False`` — a tap scene: the robot sets the source aside
+          and a faucet over the target runs (``True``) or not (``False``).
+        """
         super().reset(seed=seed)
+        options = dict(options or {})
+        unknown = set(options) - {"liquid_ml", "tap"}
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; expected 'liquid_ml' and/or 'tap'")
         rng = self.np_random
         sc = self.scene
         pick = lambda items: items[int(rng.integers(len(items)))]  # noqa: E731
         source, target = pick(sc.sources), pick(sc.targets)
         volume_ml = float(rng.uniform(*sc.liquid_ml))
         volume_ml = min(volume_ml, 0.8 * self._capacities[source.name] * 1e6)
+        if "liquid_ml" in options:
+            volume_ml = float(options["liquid_ml"])
+            if not (np.isfinite(volume_ml) and 0.0 <= volume_ml <= self._capacities[source.name] * 1e6):
+                raise ValueError(
+                    f"reset option liquid_ml={options['liquid_ml']!r} must be in [0, capacity of "
+                    f"{source.name!r} = {self._capacities[source.name] * 1e6:.0f} ml]"
+                )
+        tap_on = options.get("tap")
+        if tap_on is not None and not isinstance(tap_on, (bool, np.bool_)):
+            raise ValueError(f"reset option tap must be True or False, got {tap_on!r}")
         self.episode = EpisodeScene(pick(sc.liquids), source, target, pick(sc.backgrounds), volume_ml)
         self._apply_appearance(rng)
 
@@ -245,6 +269,13 @@ class PourEnv(gym.Env):
 
         self.time = 0.0
         start = origin + np.array([rng.uniform(-0.03, 0.03), rng.uniform(0.16, 0.22), target.height + rng.uniform(0.14, 0.2)])
+        tap = None
+        self.sim.set_pose(self._faucet, PARKED, np.array([0, 0, 0, 1.0]))
+        if tap_on is not None:
+            outlet = origin + np.array([rng.uniform(-0.01, 0.01), rng.uniform(-0.015, 0.015), target.height + rng.uniform(0.12, 0.2)])
+            tap = Tap(outlet, bool(tap_on))
+            self.sim.set_pose(self._faucet, outlet + np.array([0.0, 0.0, FAUCET_HEIGHT / 2]), np.array([0, 0, 0, 1.0]))
+            start = np.array([0.45, 0.4, 0.45])  # the arm waits aside, its container out of the way
         self.ee_cmd = np.clip(start, WORKSPACE_LOW, WORKSPACE_HIGH)
         self.tilt_cmd = 0.0
         grip = source.outer_radius(np.array([source.height / 2]))[0]
@@ -259,6 +290,7 @@ class PourEnv(gym.Env):
             TargetGeometry.from_spec(target, self._capacities[target.name]),
             TABLE_HEIGHT,
             rng,
+            tap=tap,
         )
         self.pose_stub.reset(rng, ("source", "target"))
         self._frame = None
@@ -362,7 +394,7 @@ class PourEnv(gym.Env):
         }
 
     def _static_bodies(self) -> list[int]:
-        return [self.table, self.wall, *self._distractors]
+        return [self.table, self.wall, self._faucet, *self._distractors]
 
     def _render_bodies(self, hide: list[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Render with ``hide`` moved out of view, then put them back exactly where they were."""

@@ -93,6 +93,16 @@ class TargetGeometry:
         return float(self.outer_radii[-1] - self.wall)
 
 
+@dataclass(frozen=True)
+class Tap:
+    """A faucet over the target (the paper's tap scenes): on or off for the whole episode."""
+
+    outlet: np.ndarray
+    on: bool
+    flow: float = 25e-6  # m^3/s
+    exit_speed: float = 0.4  # m/s
+
+
 class Liquid:
     """The units of one episode's liquid and their states."""
 
@@ -106,6 +116,7 @@ class Liquid:
         target: TargetGeometry,
         table_height: float,
         rng: np.random.Generator,
+        tap: "Tap | None" = None,
     ) -> None:
         if n_units < 1:
             raise ValueError(f"n_units must be >= 1, got {n_units}")
@@ -117,6 +128,7 @@ class Liquid:
         self.target = target
         self.table_height = table_height
         self.rng = rng
+        self.tap = tap
         self.pos = np.zeros((n_units, 3))
         self.vel = np.zeros((n_units, 3))
         self.radius = np.zeros(n_units)
@@ -148,8 +160,11 @@ class Liquid:
         source_rotation: np.ndarray,
         target_position: np.ndarray,
     ) -> None:
-        """Advance by ``dt``: emit from the source pose, fly, collide, retire."""
-        self._emit(dt, source_position, source_rotation)
+        """Advance by ``dt``: emit from the source pose (or the tap), fly, collide, retire."""
+        if self.tap is None:
+            self._emit(dt, source_position, source_rotation)
+        elif self.tap.on:
+            self._emit_tap(dt)
         if self.fly.size:
             self._fly(dt, target_position)
         self._prev_target = target_position.copy()
@@ -208,10 +223,33 @@ class Liquid:
         idx = np.arange(self.emitted, self.emitted + k)
         v0 = out * speed + lip_vel
         stagger = (np.arange(k) + self.rng.random(k)) / k * dt
-        jitter = self.rng.uniform(-half_width, half_width, k)
+        # the sheet leaving a wide lip contracts to a round stream within a few mm
+        jitter = self.rng.uniform(-1.0, 1.0, k) * min(half_width, r_stream)
         p0 = lip + out * (self.source_spec.wall + r_stream)
         self.pos[idx] = p0 + lateral * jitter[:, None] + v0 * stagger[:, None]
         self.pos[idx, 2] += -0.5 * GRAVITY * stagger**2
+        self.vel[idx] = v0
+        self.vel[idx, 2] -= GRAVITY * stagger
+        self.radius[idx] = r_stream
+        self.fly = np.concatenate([self.fly, idx])
+        self.emitted += k
+
+    def _emit_tap(self, dt: float) -> None:
+        """A running tap: a constant flow straight down from its outlet (its reservoir is the units)."""
+        tap = self.tap
+        self.flow_rate = tap.flow if self.n_source > 0 else 0.0
+        self._pending += self.flow_rate * dt / self.unit_volume
+        k = min(int(self._pending), self.n_source)
+        if k == 0:
+            return
+        self._pending -= k
+        idx = np.arange(self.emitted, self.emitted + k)
+        stagger = (np.arange(k) + self.rng.random(k)) / k * dt
+        v0 = np.array([0.0, 0.0, -tap.exit_speed])
+        r_stream = float(np.clip(np.sqrt(tap.flow / (np.pi * tap.exit_speed)), 0.001, 0.008))
+        self.pos[idx] = tap.outlet + v0 * stagger[:, None]
+        self.pos[idx, :2] += self.rng.uniform(-1.0, 1.0, (k, 2)) * 0.5 * r_stream
+        self.pos[idx, 2] -= 0.5 * GRAVITY * stagger**2
         self.vel[idx] = v0
         self.vel[idx, 2] -= GRAVITY * stagger
         self.radius[idx] = r_stream

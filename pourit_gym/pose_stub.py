@@ -30,8 +30,8 @@ class PoseNoise:
 
     translation_std: float = 0.003  # m, per update
     rotation_std_deg: float = 1.5  # per update
-    bias_std: float = 0.004  # m, per episode
-    size_error_std: float = 0.08  # relative, per episode
+    bias_std: float = 0.006  # m, per episode
+    size_error_std: float = 0.15  # relative, per episode
     update_hz: float = 20.0
 
     def __post_init__(self) -> None:

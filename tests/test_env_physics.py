@@ -123,3 +123,46 @@ def test_moving_target_moves_at_hand_speed(motion):
     assert 0.005 < speed.max() <= 0.045
     assert np.linalg.norm(p - p[0], axis=1).max() <= 0.15
     env.close()
+
+
+def test_empty_source_replays_the_same_trajectory_without_liquid():
+    """Data collection's negatives: same seed and actions, empty source -> same images minus the stream."""
+    env = PourEnv(perception="none", render_mode="rgb_array")
+    obs, _ = env.reset(seed=6)
+    pol = PoseOnlyPourer()
+    pol.reset()
+    actions, full = [], []
+    for _ in range(45):
+        a = pol.act(obs)
+        obs, *_ = env.step(a)
+        actions.append(a)
+        full.append(env.render_frame())
+    env.reset(seed=6, options={"liquid_ml": 0.0})
+    wet_frames = 0
+    for a, f in zip(actions, full):
+        _, _, _, _, info = env.step(a)
+        e = env.render_frame()
+        assert info["poured"] == 0.0 and not e.liquid_mask.any()
+        np.testing.assert_array_equal(e.segmentation, f.segmentation)  # same robot pose, same scene
+        dry = ~(f.liquid_mask | (np.abs(f.rgb.astype(int) - e.rgb.astype(int)).max(-1) > 0))
+        assert dry.mean() > 0.97  # only the stream's pixels differ
+        wet_frames += f.liquid_mask.any()
+    assert wet_frames > 5
+    env.close()
+
+
+def test_tap_scene_runs_only_when_on():
+    env = PourEnv(perception="none")
+    for on in (True, False):
+        env.reset(seed=3, options={"tap": on})
+        for _ in range(15):
+            _, _, _, _, info = env.step(np.zeros(4))
+        assert (info["in_flight"] > 0) == on and (env.render_frame().liquid_mask.sum() > 20) == on
+        assert info["in_target"] + info["in_flight"] + info["in_source"] + info["spilled"] == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="'sometimes'"):
+        env.reset(options={"tap": "sometimes"})
+    with pytest.raises(ValueError, match="liquid_ml"):
+        env.reset(options={"liquid_ml": -1.0})
+    with pytest.raises(ValueError, match="'colour'"):
+        env.reset(options={"colour": 1})
+    env.close()
