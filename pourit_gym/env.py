@@ -496,6 +496,18 @@ class PourEnv(gym.Env):
             raise RuntimeError("call reset() first")
         return self._liquid
 
+    def true_poses(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """Ground-truth (centre, rotation in the NOCS convention) of both containers, world frame."""
+        from .pose_stub import BODY_TO_NOCS
+
+        src_pos, src_R = self.robot.held_pose()
+        tgt = self.target_motion.position(self.time) + np.array([0.0, 0.0, self.episode.target.height / 2])
+        return {"source": (src_pos, src_R @ BODY_TO_NOCS), "target": (tgt, BODY_TO_NOCS.copy())}
+
+    def pose_estimates(self) -> dict[str, PoseEstimate]:
+        """The pose stub's current estimates (what the observation carries)."""
+        return dict(self._estimates)
+
     def true_target_mouth(self) -> np.ndarray:
         return self.target_motion.position(self.time) + np.array([0.0, 0.0, self.episode.target.height])
 
