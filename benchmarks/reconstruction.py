@@ -1,0 +1,147 @@
+"""3D stream reconstruction and liquid-to-target distance against the simulator's truth.
+
+    python -m benchmarks.reconstruction --episodes 6 --json results/reconstruction.json
+
+Over recorded pours (the pose-only pourer, all three motion modes), every frame
+with liquid in view is lifted to 3D (skeleton → ray–plane intersection on the
+source's stream plane, paper Sec. 3.5) and compared with the true particles:
+
+* **point error**: distance from each lifted point to the true stream (the
+  polyline through the flying particles in emission order), in mm;
+* **distance error**: |perceived − true| liquid-to-target offset, in mm, on frames
+  where both exist (:func:`perception.geometry.liquid_to_target_distance`).
+
+Rows: (a) ground-truth mask + true poses, (b) ground-truth mask + pose-stub
+poses (what the env's ``perception="oracle"`` sees), (c) PourIt! mask + pose-stub
+poses — reported once a PourIt! checkpoint ships (issue 5).
+Target for (a): median point error ≤ 5 mm and median distance error ≤ 5 mm.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+from pathlib import Path
+
+import numpy as np
+
+from perception.geometry import liquid_to_target_distance
+from pourit_gym.env import PourEnv
+from pourit_gym.liquid_distance import lift_stream, mouth_center
+from pourit_gym.liquid_render import MAX_GAP
+from pourit_gym.pose_stub import PoseEstimate
+from policies import PoseOnlyPourer
+
+MOTIONS = ("static", "linear", "random")
+TARGET_MM = 5.0
+
+
+def distance_to_polyline(points: np.ndarray, chain: np.ndarray) -> np.ndarray:
+    """Distance of each point to the polyline through ``chain`` (segments longer than MAX_GAP are gaps)."""
+    if len(chain) == 1:
+        return np.linalg.norm(points - chain[0], axis=1)
+    a, b = chain[:-1], chain[1:]
+    keep = np.linalg.norm(b - a, axis=1) < MAX_GAP
+    a, b = a[keep], b[keep]
+    if len(a) == 0:
+        return np.min(np.linalg.norm(points[:, None] - chain[None], axis=2), axis=1)
+    ab = b - a
+    t = np.einsum("pkd,kd->pk", points[:, None] - a[None], ab) / np.maximum(np.einsum("kd,kd->k", ab, ab), 1e-12)
+    closest = a[None] + np.clip(t, 0, 1)[..., None] * ab[None]
+    return np.min(np.linalg.norm(points[:, None] - closest, axis=2), axis=1)
+
+
+def _truth_as_estimate(position: np.ndarray, rotation: np.ndarray, size: np.ndarray) -> PoseEstimate:
+    return PoseEstimate(position, rotation, size, np.zeros(3), 0.0)
+
+
+def collect(episodes: int, seed: int) -> dict[str, dict[str, list[float]]]:
+    errors = {row: {"points": [], "distance": []} for row in ("gt_mask_true_pose", "gt_mask_stub_pose")}
+    envs = {m: PourEnv(motion=m, perception="none") for m in MOTIONS}
+    policy = PoseOnlyPourer()
+    for ep in range(episodes):
+        env = envs[MOTIONS[ep % len(MOTIONS)]]
+        obs, _ = env.reset(seed=seed + ep)
+        policy.reset()
+        for _ in range(200):
+            obs, _, term, trunc, info = env.step(policy.act(obs))
+            frame = env.render_frame()
+            particles = env.liquid.flying_positions()
+            if frame.liquid_mask.sum() >= 15 and len(particles) >= 2:
+                true_offset = np.asarray(info["true_distance"])
+                ep_scene = env.episode
+                (src_c, src_R), (tgt_c, tgt_R) = env.true_poses()["source"], env.true_poses()["target"]
+                truth = {
+                    "source": _truth_as_estimate(src_c, src_R, np.array([ep_scene.source.height, 0])),
+                    "target": _truth_as_estimate(tgt_c, tgt_R, np.array([ep_scene.target.height, 0])),
+                }
+                for row, est in (("gt_mask_true_pose", truth), ("gt_mask_stub_pose", env.pose_estimates())):
+                    stream = lift_stream(frame.liquid_mask, env.camera, est["source"])
+                    if len(stream) == 0:
+                        continue
+                    errors[row]["points"].extend((1000 * distance_to_polyline(stream, particles)).tolist())
+                    offset, valid = liquid_to_target_distance(stream, mouth_center(est["target"]))
+                    if valid and np.all(np.isfinite(true_offset)):
+                        errors[row]["distance"].append(1000 * float(np.linalg.norm(offset - true_offset)))
+            if term or trunc:
+                break
+    for env in envs.values():
+        env.close()
+    return errors
+
+
+def summarise(errors: dict[str, dict[str, list[float]]]) -> list[dict]:
+    rows = []
+    for name, e in errors.items():
+        pts, dist = np.asarray(e["points"]), np.asarray(e["distance"])
+        rows.append(
+            {
+                "row": name,
+                "points": int(pts.size),
+                "point_median_mm": float(np.median(pts)) if pts.size else float("nan"),
+                "point_p90_mm": float(np.percentile(pts, 90)) if pts.size else float("nan"),
+                "distance_frames": int(dist.size),
+                "distance_median_mm": float(np.median(dist)) if dist.size else float("nan"),
+            }
+        )
+    rows.append({"row": "pourit_mask_stub_pose", "status": "needs the PourIt! checkpoint (issue 5)"})
+    return rows
+
+
+LABELS = {
+    "gt_mask_true_pose": "(a) GT mask + true pose",
+    "gt_mask_stub_pose": "(b) GT mask + pose-stub pose",
+    "pourit_mask_stub_pose": "(c) PourIt! mask + pose-stub pose",
+}
+
+
+def main(argv: list[str] | None = None) -> list[dict]:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--episodes", type=int, default=6, help="recorded pours (default: 6, cycling the motions)")
+    parser.add_argument("--seed", type=int, default=100, help="first episode seed (default: 100)")
+    parser.add_argument("--json", type=Path, default=None, help="write the results as JSON here")
+    args = parser.parse_args(argv)
+    rows = summarise(collect(args.episodes, args.seed))
+    print(f"3D stream reconstruction, {args.episodes} pours (seeds {args.seed}..), {platform.machine()}")
+    print("| row | stream point error median / p90 (mm) | distance error median (mm) | frames |")
+    print("|---|---:|---:|---:|")
+    for r in rows:
+        if "status" in r:
+            print(f"| {LABELS[r['row']]} | {r['status']} | | |")
+            continue
+        print(
+            f"| {LABELS[r['row']]} | {r['point_median_mm']:.1f} / {r['point_p90_mm']:.1f} "
+            f"| {r['distance_median_mm']:.1f} | {r['distance_frames']} |"
+        )
+    a = rows[0]
+    ok = a["point_median_mm"] <= TARGET_MM and a["distance_median_mm"] <= TARGET_MM
+    print(f"target (a) ≤ {TARGET_MM:.0f} mm both: {'met' if ok else 'NOT met'}")
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({"episodes": args.episodes, "seed": args.seed, "rows": rows}, indent=2))
+    return rows
+
+
+if __name__ == "__main__":
+    main()
