@@ -27,11 +27,11 @@ from pathlib import Path
 import numpy as np
 
 from perception.geometry import liquid_to_target_distance
+from policies import PoseOnlyPourer
 from pourit_gym.env import PourEnv
 from pourit_gym.liquid_distance import lift_stream, mouth_center
 from pourit_gym.liquid_render import MAX_GAP
 from pourit_gym.pose_stub import PoseEstimate
-from policies import PoseOnlyPourer
 
 MOTIONS = ("static", "linear", "random")
 TARGET_MM = 5.0

@@ -1,6 +1,6 @@
 """Regenerate docs/pour_liquids.png: the same pour with a transparent and an opaque liquid.
 
-    python docs/make_figures.py
+python docs/make_figures.py
 """
 
 from __future__ import annotations
@@ -11,10 +11,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from policies import PoseOnlyPourer
 from pourit_gym.env import PourEnv
 from pourit_gym.pose_stub import PoseNoise
 from pourit_gym.scene_config import PRESETS
-from policies import PoseOnlyPourer
 
 EXACT = PoseNoise(translation_std=0.0, rotation_std_deg=0.0, bias_std=0.0, size_error_std=0.0)
 OUT = Path(__file__).parent

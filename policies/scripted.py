@@ -47,7 +47,7 @@ class ParsedObservation:
     distance_valid: bool
 
     @classmethod
-    def parse(cls, obs: dict[str, np.ndarray]) -> "ParsedObservation":
+    def parse(cls, obs: dict[str, np.ndarray]) -> ParsedObservation:
         sp, tp = np.asarray(obs["source_pose"], float), np.asarray(obs["target_pose"], float)
         ld = np.asarray(obs["liquid_distance"], float)
         return cls(

@@ -103,19 +103,14 @@ class Bullet:
             _low_poly_panda_urdf(),
             basePosition=list(base_position),
             useFixedBase=True,
-            flags=pb.URDF_USE_SELF_COLLISION * 0,
         )
 
     def create_box(self, half_extents: np.ndarray, position: np.ndarray, rgba: np.ndarray) -> int:
-        shape = self.client.createVisualShape(
-            pb.GEOM_BOX, halfExtents=list(half_extents), rgbaColor=list(rgba)
-        )
+        shape = self.client.createVisualShape(pb.GEOM_BOX, halfExtents=list(half_extents), rgbaColor=list(rgba))
         return self.client.createMultiBody(0, -1, shape, basePosition=list(position))
 
     def create_cylinder(self, radius: float, height: float, position: np.ndarray, rgba: np.ndarray) -> int:
-        shape = self.client.createVisualShape(
-            pb.GEOM_CYLINDER, radius=radius, length=height, rgbaColor=list(rgba)
-        )
+        shape = self.client.createVisualShape(pb.GEOM_CYLINDER, radius=radius, length=height, rgbaColor=list(rgba))
         return self.client.createMultiBody(0, -1, shape, basePosition=list(position))
 
     def create_mesh(self, vertices: np.ndarray, indices: np.ndarray, rgba: np.ndarray) -> int:

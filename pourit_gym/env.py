@@ -9,14 +9,14 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from perception.geometry import liquid_to_target_distance
+
 from . import task
 from .backdrop import NEUTRAL, apply_textures, plane_texture
 from .bullet import Bullet
 from .camera import Camera
 from .containers import build_pour_table, capacity, revolution_mesh
-from .liquid import Liquid, TargetGeometry, Tap
-from perception.geometry import liquid_to_target_distance
-
+from .liquid import Liquid, Tap, TargetGeometry
 from .liquid_distance import PlanarOffset, mask_from_prediction, mouth_center, perceived_distance
 from .liquid_render import composite_liquid, draw_stream
 from .pose_stub import PoseEstimate, PoseEstimatorStub, PoseNoise
@@ -163,7 +163,9 @@ class PourEnv(gym.Env):
         if not (isinstance(n_units, int) and 50 <= n_units <= 20000):
             raise ValueError(f"n_units must be an int in [50, 20000], got {n_units!r}")
         if not (1.0 <= control_hz <= 60.0) or not (control_hz < physics_hz <= 2000.0):
-            raise ValueError(f"need 1 <= control_hz <= 60 and control_hz < physics_hz <= 2000, got {control_hz}, {physics_hz}")
+            raise ValueError(
+                f"need 1 <= control_hz <= 60 and control_hz < physics_hz <= 2000, got {control_hz}, {physics_hz}"
+            )
         self.motion = motion
         self.scene: SceneConfig = resolve_scene(scene)
         self.perception = perception
@@ -268,11 +270,15 @@ class PourEnv(gym.Env):
         self._target_body = self._target_bodies[target.name]
 
         self.time = 0.0
-        start = origin + np.array([rng.uniform(-0.03, 0.03), rng.uniform(0.16, 0.22), target.height + rng.uniform(0.14, 0.2)])
+        start = origin + np.array(
+            [rng.uniform(-0.03, 0.03), rng.uniform(0.16, 0.22), target.height + rng.uniform(0.14, 0.2)]
+        )
         tap = None
         self.sim.set_pose(self._faucet, PARKED, np.array([0, 0, 0, 1.0]))
         if tap_on is not None:
-            outlet = origin + np.array([rng.uniform(-0.01, 0.01), rng.uniform(-0.015, 0.015), target.height + rng.uniform(0.12, 0.2)])
+            outlet = origin + np.array(
+                [rng.uniform(-0.01, 0.01), rng.uniform(-0.015, 0.015), target.height + rng.uniform(0.12, 0.2)]
+            )
             tap = Tap(outlet, bool(tap_on))
             self.sim.set_pose(self._faucet, outlet + np.array([0.0, 0.0, FAUCET_HEIGHT / 2]), np.array([0, 0, 0, 1.0]))
             start = np.array([0.45, 0.4, 0.45])  # the arm waits aside, its container out of the way
@@ -339,12 +345,10 @@ class PourEnv(gym.Env):
             else:
                 self.sim.set_pose(body, PARKED, np.array([0, 0, 0, 1.0]))
 
-    def _place_bodies(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _place_bodies(self) -> None:
         src_pos, src_R = self.robot.held_pose()
         self.sim.set_pose(self._source_body, src_pos, matrix_to_quaternion(src_R))
-        tgt_pos = self.target_motion.position(self.time)
-        self.sim.set_pose(self._target_body, tgt_pos, np.array([0, 0, 0, 1.0]))
-        return src_pos, src_R, tgt_pos
+        self.sim.set_pose(self._target_body, self.target_motion.position(self.time), np.array([0, 0, 0, 1.0]))
 
     def step(self, action):
         if self._liquid is None:
@@ -402,7 +406,9 @@ class PourEnv(gym.Env):
         for b in hide:
             self.sim.set_pose(b, PARKED, np.array([0, 0, 0, 1.0]))
         cam = self.camera
-        rgb, depth_buf, seg = self.sim.render(cam.width, cam.height, cam.view_matrix, cam.projection_matrix, **self._light)
+        rgb, depth_buf, seg = self.sim.render(
+            cam.width, cam.height, cam.view_matrix, cam.projection_matrix, **self._light
+        )
         for b, (pos, quat) in zip(hide, poses):
             self.sim.set_pose(b, pos, quat)
         return rgb, cam.linear_depth(depth_buf), seg
@@ -471,7 +477,10 @@ class PourEnv(gym.Env):
             "target_velocity": est["target"].velocity,
             "liquid_distance": dist,
         }
-        return {k: np.clip(v, self.observation_space[k].low, self.observation_space[k].high).astype(np.float32) for k, v in obs.items()}
+        return {
+            k: np.clip(v, self.observation_space[k].low, self.observation_space[k].high).astype(np.float32)
+            for k, v in obs.items()
+        }
 
     def _info(self) -> dict[str, Any]:
         f = self._liquid.counts().fractions(self.n_units)

@@ -9,7 +9,8 @@ Here the liquid is a fixed number of equal *units* of volume:
   its lowest mouth point; the excess stands as a head ``h`` over the lip and
   leaves at the weir discharge of a circular lip,
   ``Q = C_d·(π/4)·√(2g)·√(2r)·h²`` (capped by the flow of a mouth running
-  half full, air entering through the other half, ``½·C_d·πr²·√(2gh)``) — so the rate follows geometry, tilt and fill level.
+  half full, air entering through the other half, ``½·C_d·πr²·√(2gh)``) —
+  so the rate follows geometry, tilt and fill level.
 * **In flight** a unit is a particle leaving the lip at ``0.9·√(2gh)`` plus
   the lip's own velocity — horizontally toward the spout side up to 90° of
   tilt, turning to straight down at 180° — integrated exactly as ballistic
@@ -76,7 +77,7 @@ class TargetGeometry:
     capacity: float
 
     @classmethod
-    def from_spec(cls, spec: ContainerSpec, capacity: float) -> "TargetGeometry":
+    def from_spec(cls, spec: ContainerSpec, capacity: float) -> TargetGeometry:
         prof = np.asarray(spec.profile, dtype=float)
         return cls(prof[:, 0], prof[:, 1], spec.wall, capacity)
 
@@ -116,7 +117,7 @@ class Liquid:
         target: TargetGeometry,
         table_height: float,
         rng: np.random.Generator,
-        tap: "Tap | None" = None,
+        tap: Tap | None = None,
     ) -> None:
         if n_units < 1:
             raise ValueError(f"n_units must be >= 1, got {n_units}")
@@ -169,7 +170,9 @@ class Liquid:
             self._fly(dt, target_position)
         self._prev_target = target_position.copy()
 
-    def _spout(self, source_position: np.ndarray, rotation: np.ndarray) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+    def _spout(
+        self, source_position: np.ndarray, rotation: np.ndarray
+    ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
         """Tilt (deg), world lip point, exit direction and the lip's tangent (world).
 
         The lip is the lowest point of the mouth circle (the mouth's centre once
@@ -282,9 +285,7 @@ class Liquid:
         if wall.any():
             self._bounce_off_wall(wall, r1, p1, v1, target_position, r_out, rho1)
         spilled = ~into & (
-            (p1[:, 2] <= self.table_height)
-            | (np.abs(p1[:, 0]) > WORKSPACE_HALF)
-            | (np.abs(p1[:, 1]) > WORKSPACE_HALF)
+            (p1[:, 2] <= self.table_height) | (np.abs(p1[:, 0]) > WORKSPACE_HALF) | (np.abs(p1[:, 1]) > WORKSPACE_HALF)
         )
         self.pos[fly], self.vel[fly] = p1, v1
         self.n_target += int(into.sum())

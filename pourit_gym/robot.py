@@ -68,7 +68,9 @@ class Panda:
         self.sim = sim
         self.body = sim.load_panda(base_position)
         for link in range(-1, sim.num_links(self.body)):
-            sim.set_color(self.body, np.array([0.92, 0.92, 0.93, 1.0]) if link % 2 else np.array([0.25, 0.25, 0.27, 1.0]), link)
+            sim.set_color(
+                self.body, np.array([0.92, 0.92, 0.93, 1.0]) if link % 2 else np.array([0.25, 0.25, 0.27, 1.0]), link
+            )
         self._rest = REST_JOINTS.copy()
 
     def reset(self, ee_position: np.ndarray, tilt: float, finger_opening: float) -> None:

@@ -202,7 +202,7 @@ class SceneConfig:
         if not 10.0 <= lo <= hi <= 1000.0:
             raise ValueError(f"scene {self.name!r}: liquid_ml must be within [10, 1000], got {self.liquid_ml!r}")
 
-    def with_camera(self, **changes: Any) -> "SceneConfig":
+    def with_camera(self, **changes: Any) -> SceneConfig:
         return dataclasses.replace(self, camera=dataclasses.replace(self.camera, **changes))
 
 
@@ -341,7 +341,7 @@ def load_scene_file(path: str | Path) -> SceneConfig:
     return scene_from_dict(raw, path.parent)
 
 
-def resolve_scene(scene: "str | Path | SceneConfig | dict") -> SceneConfig:
+def resolve_scene(scene: str | Path | SceneConfig | dict) -> SceneConfig:
     """Accept a preset name, a JSON path, a dict or a SceneConfig."""
     if isinstance(scene, SceneConfig):
         return scene

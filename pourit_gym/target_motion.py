@@ -26,7 +26,7 @@ class TargetMotion:
     phases: np.ndarray  # (2, k)
 
     @classmethod
-    def sample(cls, mode: str, origin: np.ndarray, rng: np.random.Generator) -> "TargetMotion":
+    def sample(cls, mode: str, origin: np.ndarray, rng: np.random.Generator) -> TargetMotion:
         if mode not in MOTION_MODES:
             raise ValueError(f"unknown target motion mode {mode!r}; expected one of {MOTION_MODES}")
         if mode == "static":

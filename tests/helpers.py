@@ -6,8 +6,8 @@ import gymnasium as gym
 import numpy as np
 
 import pourit_gym  # noqa: F401
-from pourit_gym.pose_stub import PoseNoise
 from policies import PoseOnlyPourer
+from pourit_gym.pose_stub import PoseNoise
 
 EXACT_POSES = PoseNoise(translation_std=0.0, rotation_std_deg=0.0, bias_std=0.0, size_error_std=0.0)
 

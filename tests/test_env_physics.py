@@ -4,8 +4,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from pourit_gym.env import PourEnv
 from policies import PoseOnlyPourer
+from pourit_gym.env import PourEnv
 from tests.helpers import EXACT_POSES, OffsetPourer, pour
 
 

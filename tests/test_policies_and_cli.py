@@ -7,9 +7,9 @@ import sys
 import numpy as np
 import pytest
 
-from pourit_gym.cli import main
 from policies import CallablePolicy
 from policies.evaluate import evaluate, summarise, wilson_interval
+from pourit_gym.cli import main
 
 
 def test_callable_policy_accepts_functions_and_sb3_style_models():
@@ -67,8 +67,24 @@ def test_user_errors_are_one_line(capsys, tmp_path):
 
 def test_evaluate_writes_json_lines(tmp_path):
     out = tmp_path / "eps.jsonl"
-    assert main(["evaluate", "--policy", "pose_only", "--perception", "none", "--episodes", "2",
-                 "--workers", "1", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                "--policy",
+                "pose_only",
+                "--perception",
+                "none",
+                "--episodes",
+                "2",
+                "--workers",
+                "1",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     rows = [json.loads(line) for line in out.read_text().splitlines()]
     assert [r["seed"] for r in rows] == [0, 1]
     assert {"success", "poured", "spilled", "volume_error", "wall_time"} <= set(rows[0])

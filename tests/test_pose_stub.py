@@ -23,9 +23,7 @@ def test_zero_noise_returns_the_truth_in_nocs_axes():
 
 def test_noise_statistics_match_the_configuration():
     stub = _stub(translation_std=0.01, rotation_std_deg=0, bias_std=0, size_error_std=0, update_hz=1000)
-    errs = np.array(
-        [stub.observe("cup", t * 1e-3, np.zeros(3), np.eye(3), np.ones(2)).position for t in range(2000)]
-    )
+    errs = np.array([stub.observe("cup", t * 1e-3, np.zeros(3), np.eye(3), np.ones(2)).position for t in range(2000)])
     assert errs.std(axis=0) == pytest.approx([0.01] * 3, rel=0.1)
 
 

@@ -5,10 +5,10 @@ import dataclasses
 import numpy as np
 import pytest
 
+from policies import PoseOnlyPourer
 from pourit_gym.backdrop import apply_textures
 from pourit_gym.env import PourEnv
 from pourit_gym.scene_config import SEEN, UNSEEN
-from policies import PoseOnlyPourer
 from tests.helpers import EXACT_POSES
 
 

@@ -6,16 +6,16 @@ import cv2
 import numpy as np
 import pytest
 
+from policies import PoseOnlyPourer
 from pourit_gym.env import PourEnv
 from pourit_gym.scene_config import PRESETS, LiquidSpec, load_scene_file
 from tests.helpers import EXACT_POSES, pour
-from policies import PoseOnlyPourer
 
 
 def test_presets_split_seen_and_unseen():
     seen, unseen = PRESETS["seen"], PRESETS["unseen"]
-    assert {l.name for l in seen.liquids} == {"water", "coffee", "tea"}
-    assert {l.name for l in unseen.liquids} == {"milk", "grape_juice", "melon_juice"}
+    assert {x.name for x in seen.liquids} == {"water", "coffee", "tea"}
+    assert {x.name for x in unseen.liquids} == {"milk", "grape_juice", "melon_juice"}
     for attr in ("sources", "targets", "backgrounds"):
         a, b = getattr(seen, attr), getattr(unseen, attr)
         assert len(a) == len(b) == 3
@@ -34,7 +34,7 @@ def test_user_defined_liquid_and_background_from_a_scene_file_render(tmp_path):
     path = tmp_path / "scene.json"
     path.write_text(json.dumps(scene))
     cfg = load_scene_file(path)
-    assert [l.name for l in cfg.liquids] == ["orange_juice"]
+    assert [x.name for x in cfg.liquids] == ["orange_juice"]
     assert cfg.backgrounds[-1].wall_texture == str((tmp_path / "stripes.png").resolve())
 
     env = PourEnv(scene=str(path), perception="none", render_mode="rgb_array", pose_noise=EXACT_POSES)

@@ -1,6 +1,6 @@
 """Regenerate the built-in background textures (deterministic; run once, PNGs are committed).
 
-    python -m pourit_gym.assets.make_textures
+python -m pourit_gym.assets.make_textures
 """
 
 from __future__ import annotations
