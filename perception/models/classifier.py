@@ -1,0 +1,53 @@
+"""The PourIt! liquid/no-liquid classifier whose 1x1 conv weight doubles as the CAM weight."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from perception.models.mit import MixVisionTransformer, mit_b0, mit_b1
+
+BACKBONES: dict[str, Callable[..., MixVisionTransformer]] = {"mit_b0": mit_b0, "mit_b1": mit_b1}
+
+
+class PourItClassifier(nn.Module):
+    """MiT -> stage-4 map F4 -> global max pool -> bias-free 1x1 conv -> one logit.
+
+    Max pooling (as in the reference code) lets a thin stream, a few percent of the
+    image, decide the label; average pooling would dilute it. No bias, so that the CAM
+    ``ReLU(w * F4)`` is exactly the pre-pool score map of the logit.
+    """
+
+    def __init__(self, backbone: str = "mit_b0", last_stride: int = 1, **backbone_kwargs) -> None:
+        super().__init__()
+        if backbone not in BACKBONES:
+            raise ValueError(f"unknown backbone {backbone!r}; choose one of {sorted(BACKBONES)}")
+        self.backbone_name = backbone
+        self.encoder = BACKBONES[backbone](last_stride=last_stride, **backbone_kwargs)
+        self.classifier = nn.Conv2d(self.encoder.embed_dims[-1], 1, 1, bias=False)
+
+    def forward(self, x: Tensor, return_all: bool = False
+                ) -> tuple[Tensor, Tensor] | tuple[Tensor, Tensor, list[Tensor]]:
+        """Return logits (B, 1) and F4 (B, C, H/16, W/16) [and all four stage maps]."""
+        feats = self.encoder.forward_features(x)
+        f4 = feats[-1]
+        logits = self.classifier(F.adaptive_max_pool2d(f4, 1)).flatten(1)
+        return (logits, f4, feats) if return_all else (logits, f4)
+
+    def param_groups(self, lr_backbone: float = 6e-5, lr_head: float = 6e-4,
+                     weight_decay: float = 0.01) -> list[dict]:
+        """AdamW groups: the head learns 10x faster than the encoder (reference schedule)."""
+        return [
+            {"params": list(self.encoder.parameters()), "lr": lr_backbone,
+             "weight_decay": weight_decay, "name": "backbone"},
+            {"params": list(self.classifier.parameters()), "lr": lr_head,
+             "weight_decay": weight_decay, "name": "head"},
+        ]
+
+
+def classification_loss(logits: Tensor, labels: Tensor) -> Tensor:
+    """BCE-with-logits; labels may be (B,) or (B, 1), any numeric dtype."""
+    return F.binary_cross_entropy_with_logits(logits.reshape(-1),
+                                              labels.reshape(-1).to(logits.dtype))
