@@ -4,6 +4,8 @@
     pourit evaluate --policy servo --perception oracle --scene linear --episodes 20
     pourit demo --video pour.mp4  # one episode as a video with the liquid mask and lifted stream
     pourit speed                  # simulator speed (benchmarks/sim_speed.py)
+    pourit collect --out data/pourit_sim   # the PourIt! sim dataset (train / test_seen / test_unseen)
+    pourit dataset check data/pourit_sim   # verify it; `pourit dataset sheet DIR` for contact sheets
 
 User mistakes (unknown policy, bad scene file, bad value) end with one line on
 stderr and exit status 2, not a traceback.
@@ -132,6 +134,41 @@ def cmd_speed(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_collect(args: argparse.Namespace) -> int:
+    from .collect import CollectConfig, collect, planned_episodes
+
+    kw = dict(
+        seed=args.seed, tap_fraction=args.tap_fraction, frames_per_episode=args.frames_per_episode,
+        min_liquid_pixels=args.min_liquid_pixels,
+    )
+    if args.scene_file:
+        kw["scene"] = _env_kwargs(args)["scene"]
+    if args.small:
+        cfg = CollectConfig.small(**kw)
+    else:
+        sizes = {"train": args.train, "test_seen": args.test_seen, "test_unseen": args.test_unseen}
+        cfg = CollectConfig(sizes=sizes, **kw)
+    with _progress(planned_episodes(cfg), "collect") as bar:
+        summary = collect(args.out, cfg, workers=args.workers, progress=bar.update, overwrite=args.overwrite)
+    sizes = ", ".join(f"{k} {v}" for k, v in summary["sizes"].items())
+    print(f"wrote {args.out}: {sizes} images ({summary['episodes']} episode pairs) "
+          f"in {summary['generation_seconds']:.0f} s with {args.workers} worker(s)")
+    return 0
+
+
+def cmd_dataset(args: argparse.Namespace) -> int:
+    from . import dataset_tools
+
+    if args.action == "check":
+        report = dataset_tools.check_dataset(args.dir)
+        print(report.format())
+        return 0 if report.ok else 1
+    paths = dataset_tools.contact_sheets(args.dir, out=args.out, n=args.n, seed=args.seed)
+    for p in paths:
+        print(f"wrote {p}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     fmt = argparse.ArgumentDefaultsHelpFormatter
     parser = argparse.ArgumentParser(prog="pourit", description="PourIt! gym: simulated vision-based robotic pouring.")
@@ -170,6 +207,33 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="first episode seed")
     p.add_argument("--json", type=Path, default=None, help="also write JSON")
     p.set_defaults(func=cmd_speed)
+
+    from .collect import PAPER_SIZES
+
+    p = sub.add_parser("collect", help="make the PourIt! sim dataset (paired full/empty pours, tap scenes)",
+                       formatter_class=fmt)
+    p.add_argument("--out", type=Path, default=Path("data/pourit_sim"), help="output directory")
+    p.add_argument("--seed", type=int, default=0, help="dataset seed (episode seeds derive from it)")
+    p.add_argument("--workers", type=int, default=2, help="worker processes (the result does not depend on it)")
+    p.add_argument("--small", action="store_true", help="tiny preset (24/8/8 images) for tests, in seconds")
+    p.add_argument("--train", type=int, default=PAPER_SIZES["train"], help="train images (even)")
+    p.add_argument("--test-seen", type=int, default=PAPER_SIZES["test_seen"], help="test_seen images (even)")
+    p.add_argument("--test-unseen", type=int, default=PAPER_SIZES["test_unseen"], help="test_unseen images (even)")
+    p.add_argument("--tap-fraction", type=float, default=0.17, help="fraction of each split from tap scenes")
+    p.add_argument("--frames-per-episode", type=int, default=6, help="pairs sampled per pouring episode")
+    p.add_argument("--min-liquid-pixels", type=int, default=15, help="stream pixels for a frame to count as flowing")
+    p.add_argument("--scene-file", type=Path, default=None,
+                   help="JSON scene file: replaces the seen/unseen presets for every split")
+    p.add_argument("--overwrite", action="store_true", help="replace a dataset already in --out")
+    p.set_defaults(func=cmd_collect)
+
+    p = sub.add_parser("dataset", help="check a dataset or draw its contact sheets", formatter_class=fmt)
+    p.add_argument("action", choices=("check", "sheet"), help="check: verify every file; sheet: one PNG grid per split")
+    p.add_argument("dir", type=Path, help="dataset directory (made by pourit collect)")
+    p.add_argument("--out", type=Path, default=None, help="sheet: output folder (default DIR/contact_sheets)")
+    p.add_argument("--n", type=int, default=48, help="sheet: samples per split")
+    p.add_argument("--seed", type=int, default=0, help="sheet: which random samples")
+    p.set_defaults(func=cmd_dataset)
     return parser
 
 

@@ -1,0 +1,201 @@
+"""PyTorch Datasets over the PourIt! sim dataset (made by ``pourit collect``).
+
+* :class:`LiquidClassificationDataset` — images and image-level labels only:
+  what the weakly supervised methods (CAM, AFA-style, PourIt!) train on. It is
+  mask-free by construction: it resolves paths only under ``images/`` (and
+  ``prev/`` when asked) and its reader refuses anything else, so no code path
+  can open a mask, even by mistake (``tests/test_dataset.py`` enforces it).
+* :class:`LiquidSegmentationDataset` — image + ground-truth mask, for the test
+  splits, and for ``train`` only with ``full_supervision=True`` (the fully
+  supervised upper bound, reading ``train/masks_full_supervision``).
+
+Augmentation follows the paper's reference code: random rescale in
+[1.0, 1.1], horizontal flip, random crop; then ImageNet normalisation (the
+reference code's constants, kept so that its hyper-parameters carry over even
+though the models here are trained from scratch). Random draws come from
+torch's generator (or the one passed in), which ``DataLoader`` seeds per
+worker — numpy's global state would give every worker the same crops.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from pourit_gym.dataset_tools import MASK_DIRS, SPLITS, DatasetError, read_image, read_manifest, read_mask
+
+MEAN = (0.485, 0.456, 0.406)
+STD = (0.229, 0.224, 0.225)
+IGNORE_INDEX = 255  # mask value of padded pixels (crop larger than the rescaled image)
+
+__all__ = [
+    "MEAN", "STD", "IGNORE_INDEX", "DatasetError", "Augment", "normalise", "denormalise",
+    "LiquidClassificationDataset", "LiquidSegmentationDataset",
+]
+
+
+def normalise(rgb: np.ndarray) -> torch.Tensor:
+    """(H, W, 3) uint8 RGB -> (3, H, W) float32, ImageNet-normalised."""
+    x = torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1).float().div_(255.0)
+    return (x - torch.tensor(MEAN).view(3, 1, 1)) / torch.tensor(STD).view(3, 1, 1)
+
+
+def denormalise(x: torch.Tensor) -> np.ndarray:
+    """Inverse of :func:`normalise`, for looking at batches."""
+    x = x.detach().cpu() * torch.tensor(STD).view(3, 1, 1) + torch.tensor(MEAN).view(3, 1, 1)
+    return (x.clamp(0, 1) * 255).round().byte().permute(1, 2, 0).numpy()
+
+
+@dataclass(frozen=True)
+class Augment:
+    """Random rescale, horizontal flip, random crop — the same draw for every array of one sample."""
+
+    scale: tuple[float, float] = (1.0, 1.1)
+    crop: int = 256
+    flip: bool = True
+
+    def __post_init__(self) -> None:
+        lo, hi = self.scale
+        if not 0.1 <= lo <= hi <= 10.0:
+            raise ValueError(f"Augment.scale must be a range 0.1 <= lo <= hi <= 10, got {self.scale!r}")
+        if not 8 <= self.crop <= 4096:
+            raise ValueError(f"Augment.crop must be in [8, 4096] px, got {self.crop!r}")
+
+    def __call__(
+        self, images: list[np.ndarray], masks: list[np.ndarray], generator: torch.Generator | None = None
+    ) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        g = generator
+        lo, hi = self.scale
+        s = lo + (hi - lo) * float(torch.rand((), generator=g))
+        flip = self.flip and bool(torch.rand((), generator=g) < 0.5)
+        h, w = images[0].shape[:2]
+        nh, nw = max(1, round(h * s)), max(1, round(w * s))
+        c = self.crop
+        y0 = int(torch.randint(0, max(nh - c, 0) + 1, (), generator=g))
+        x0 = int(torch.randint(0, max(nw - c, 0) + 1, (), generator=g))
+
+        def geom(a: np.ndarray, interp: int, fill: int) -> np.ndarray:
+            a = cv2.resize(a, (nw, nh), interpolation=interp) if (nh, nw) != (h, w) else a
+            if flip:
+                a = a[:, ::-1]
+            a = a[y0:y0 + c, x0:x0 + c]
+            if a.shape[0] < c or a.shape[1] < c:  # smaller than the crop: pad bottom/right
+                pad = [(0, c - a.shape[0]), (0, c - a.shape[1])] + [(0, 0)] * (a.ndim - 2)
+                a = np.pad(a, pad, constant_values=fill)
+            return np.ascontiguousarray(a)
+
+        return (
+            [geom(a, cv2.INTER_LINEAR, 0) for a in images],
+            [geom(m, cv2.INTER_NEAREST, IGNORE_INDEX) for m in masks],
+        )
+
+
+def _split_dir(root: str | Path, split: str) -> Path:
+    if split not in SPLITS:
+        raise ValueError(f"unknown split {split!r}; expected one of {list(SPLITS)}")
+    d = Path(root) / split
+    if not d.is_dir():
+        raise DatasetError(f"split folder not found: {d} (make the dataset with `pourit collect`)")
+    return d
+
+
+class LiquidClassificationDataset(Dataset):
+    """Images with image-level labels (1 = liquid flowing). Never touches a mask.
+
+    Items: ``{"image": (3, H, W) float32, "label": () float32, "index": int}``,
+    plus ``"prev"`` (the previous control step's frame, same augmentation) when
+    ``return_prev``, for methods that use motion.
+    """
+
+    _ALLOWED = ("images", "prev")
+
+    def __init__(
+        self,
+        root: str | Path,
+        split: str = "train",
+        augment: Augment | bool = True,
+        return_prev: bool = False,
+        generator: torch.Generator | None = None,
+    ) -> None:
+        self.dir = _split_dir(root, split)
+        self.records = read_manifest(self.dir)
+        self.augment = Augment() if augment is True else (augment or None)
+        self.return_prev = return_prev
+        self.generator = generator
+        self.labels = np.array([r["label"] for r in self.records], dtype=np.int64)
+        for r in self.records:
+            for key, folder in (("file", "images"), ("prev", "prev")):
+                if Path(r[key]).parts[0] != folder:
+                    raise DatasetError(f"{self.dir / 'manifest.jsonl'}: {key} {r[key]!r} is not under {folder}/")
+
+    def __len__(self) -> int:
+        return len(self.records)
+
+    def _read(self, rel: str) -> np.ndarray:
+        """The only file access of this class: refuses any path outside images/ and prev/."""
+        path = (self.dir / rel).resolve()
+        if path.parent not in {(self.dir / a).resolve() for a in self._ALLOWED}:
+            raise DatasetError(f"the weakly supervised dataset may read only images/ and prev/, not {path}")
+        return read_image(path)
+
+    def __getitem__(self, i: int) -> dict[str, Any]:
+        r = self.records[i]
+        images = [self._read(r["file"])] + ([self._read(r["prev"])] if self.return_prev else [])
+        if self.augment is not None:
+            images, _ = self.augment(images, [], self.generator)
+        item = {"image": normalise(images[0]), "label": torch.tensor(float(r["label"])), "index": i}
+        if self.return_prev:
+            item["prev"] = normalise(images[1])
+        return item
+
+
+class LiquidSegmentationDataset(Dataset):
+    """Image + ground-truth liquid mask, for evaluation (and the fully supervised upper bound).
+
+    Items: ``{"image": (3, H, W) float32, "mask": (H, W) int64 in {0, 1, IGNORE_INDEX},
+    "label": () float32, "index": int}``. No augmentation unless given one.
+    """
+
+    def __init__(
+        self,
+        root: str | Path,
+        split: str = "test_seen",
+        augment: Augment | bool = False,
+        full_supervision: bool = False,
+        generator: torch.Generator | None = None,
+    ) -> None:
+        if split == "train" and not full_supervision:
+            raise ValueError(
+                "train masks are for the fully supervised upper bound only: pass full_supervision=True, "
+                "or use LiquidClassificationDataset for weak supervision"
+            )
+        self.dir = _split_dir(root, split)
+        self.records = read_manifest(self.dir)
+        self.mask_dir = self.dir / MASK_DIRS[split]
+        self.augment = Augment() if augment is True else (augment or None)
+        self.generator = generator
+
+    def __len__(self) -> int:
+        return len(self.records)
+
+    def mask_path(self, i: int) -> Path:
+        return self.mask_dir / Path(self.records[i]["file"]).name
+
+    def __getitem__(self, i: int) -> dict[str, Any]:
+        r = self.records[i]
+        img = read_image(self.dir / r["file"])
+        mask = read_mask(self.mask_path(i), img.shape[:2]).astype(np.uint8)
+        if self.augment is not None:
+            (img,), (mask,) = self.augment([img], [mask], self.generator)
+        return {
+            "image": normalise(img),
+            "mask": torch.from_numpy(mask.astype(np.int64)),
+            "label": torch.tensor(float(r["label"])),
+            "index": i,
+        }

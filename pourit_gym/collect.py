@@ -1,0 +1,411 @@
+"""Semi-automatic data collection: the PourIt! sim dataset (paper Sec. 3.1, Fig. 2).
+
+The paper needs only image-level labels because the *same* pouring motion is
+executed twice, once with a full and once with an empty source container: the
+full run's frames with liquid in the air are positives, the empty run's frames
+at the same instants are negatives that differ from them only by the liquid.
+Here the simulator plays the human: a pose-only pourer drives the full
+episode, its actions are replayed after ``reset(seed, {"liquid_ml": 0})``
+(every random draw, hence the robot's trajectory and the scene, is identical),
+and "liquid is flowing" is decided from the simulator's own liquid mask
+(at least ``min_liquid_pixels`` visible stream pixels outside both containers),
+not from time. Tap scenes (a faucet over the target, on / off, same seed) add
+variety. Each positive is kept together with its negative partner, so every
+split is exactly balanced and every pair survives into the final set.
+
+Layout written by :func:`collect` (paths in manifests are relative to the split
+folder)::
+
+    DIR/dataset.json                         version, seed, sizes, counts, generation time
+    DIR/{split}/manifest.jsonl               one JSON record per image
+    DIR/{split}/images/NAME.png              RGB
+    DIR/{split}/prev/NAME.png                the frame one control step before (optical flow)
+    DIR/test_*/masks/NAME.png                ground-truth liquid mask, 0/255
+    DIR/train/masks_full_supervision/NAME.png  only for the fully supervised upper bound;
+                                             the train manifest does not reference them
+
+Episodes are independent jobs (one env per worker process, cached per scene and
+motion), results come back in job order, and selection uses a seeded
+generator, so the dataset is byte-identical for a given seed whatever the
+number of workers.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from .dataset_tools import MASK_DIRS, SPLITS
+from .scene_config import PRESETS, SceneConfig
+
+DATASET_VERSION = 1
+PAPER_SIZES = {"train": 3354, "test_seen": 374, "test_unseen": 336}
+SMALL_SIZES = {"train": 24, "test_seen": 8, "test_unseen": 8}
+SPLIT_SCENES = {"train": "seen", "test_seen": "seen", "test_unseen": "unseen"}
+MOTIONS = ("static", "linear", "random")
+MAX_STEPS = 200  # the registered TimeLimit
+TAP_STEPS = 40  # a tap runs for ~50 steps; its stream is steady from the first step
+TILT_MIN = 0.5  # rad: frames are recorded only while the source is tilted
+# Disjoint episode-seed ranges: train and test_seen share the scene preset, never a seed.
+_SEED_STRIDE = 10_000_000
+_SPLIT_OFFSET = {"train": 0, "test_seen": 2_000_000, "test_unseen": 4_000_000}
+_KIND_OFFSET = {"pour": 0, "tap": 1_000_000}
+
+
+@dataclass(frozen=True)
+class CollectConfig:
+    """What to collect. ``scene`` (a user's scene file) replaces the presets for every split."""
+
+    sizes: dict[str, int] = field(default_factory=lambda: dict(PAPER_SIZES))
+    seed: int = 0
+    tap_fraction: float = 0.17
+    frames_per_episode: int = 6
+    frames_per_tap_episode: int = 4
+    min_liquid_pixels: int = 15
+    scene: SceneConfig | None = None
+
+    def __post_init__(self) -> None:
+        if set(self.sizes) != set(SPLITS):
+            raise ValueError(f"sizes must give every split {list(SPLITS)}, got {sorted(self.sizes)}")
+        for split, n in self.sizes.items():
+            if not (isinstance(n, int) and n >= 2 and n % 2 == 0):
+                raise ValueError(f"size of {split!r} must be an even integer >= 2 (balanced pairs), got {n!r}")
+        if not 0.0 <= self.tap_fraction <= 0.5:
+            raise ValueError(f"tap_fraction must be in [0, 0.5], got {self.tap_fraction!r}")
+        for name in ("frames_per_episode", "frames_per_tap_episode", "min_liquid_pixels"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and v >= 1):
+                raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+        if not (isinstance(self.seed, int) and 0 <= self.seed < 1_000_000):
+            raise ValueError(f"seed must be an integer in [0, 1e6), got {self.seed!r}")
+
+    @classmethod
+    def small(cls, **changes: Any) -> CollectConfig:
+        """A tiny dataset (24/8/8 images, a few episodes) for tests and smoke runs, in seconds."""
+        return cls(**{"sizes": dict(SMALL_SIZES), **changes})
+
+    def scene_for(self, split: str) -> SceneConfig:
+        return self.scene if self.scene is not None else PRESETS[SPLIT_SCENES[split]]
+
+    def pairs_needed(self, split: str) -> dict[str, int]:
+        n_pairs = self.sizes[split] // 2
+        n_tap = int(round(self.tap_fraction * n_pairs))
+        return {"pour": n_pairs - n_tap, "tap": n_tap}
+
+    def episode_seed(self, split: str, kind: str, index: int) -> int:
+        return self.seed * _SEED_STRIDE + _SPLIT_OFFSET[split] + _KIND_OFFSET[kind] + index
+
+
+@dataclass(frozen=True)
+class EpisodeJob:
+    split: str
+    kind: str  # "pour" or "tap"
+    index: int
+    seed: int
+    motion: str
+    scene: SceneConfig
+    split_dir: str
+    frames: int
+    min_liquid_pixels: int
+    choice_seed: tuple[int, ...]
+
+
+# --- one episode (runs in a worker) ------------------------------------------------------
+_ENVS: dict[tuple, Any] = {}
+
+
+def _env(scene: SceneConfig, motion: str):
+    """One env per (scene, motion) per process, built once: building is cheap, leaking clients is not."""
+    key = (scene, motion)
+    if key not in _ENVS:
+        from .env import PourEnv
+
+        _ENVS[key] = PourEnv(motion=motion, scene=scene, perception="none")
+    return _ENVS[key]
+
+
+def close_envs() -> None:
+    while _ENVS:
+        _ENVS.popitem()[1].close()
+
+
+def _spread(rng: np.random.Generator, candidates: list[int], k: int) -> list[int]:
+    """Up to ``k`` frames spread over the candidates: one random frame from each of k equal runs."""
+    if len(candidates) <= k:
+        return list(candidates)
+    return sorted(int(rng.choice(chunk)) for chunk in np.array_split(np.asarray(candidates), k))
+
+
+def _r(x: Any, nd: int = 6) -> Any:
+    return np.round(np.asarray(x, dtype=float), nd).tolist()
+
+
+def _frame_meta(env, t: int) -> dict[str, Any]:
+    cam = env.camera
+    true = env.true_poses()
+    est = env.pose_estimates()
+    return {
+        "frame": t,
+        "time": round(float(env.time), 6),
+        "tilt": round(float(env.tilt_cmd), 6),
+        "camera": {"width": cam.width, "height": cam.height, "K": _r(cam.K), "T_world_cam": _r(cam.T_world_cam)},
+        "true_poses": {k: {"position": _r(p), "rotation": _r(R)} for k, (p, R) in true.items()},
+        "pose_estimates": {
+            k: {"position": _r(e.position), "rotation": _r(e.rotation), "size": _r(e.size),
+                "velocity": _r(e.velocity), "stamp": round(float(e.stamp), 6)}
+            for k, e in est.items()
+        },
+    }
+
+
+def _run(env, seed: int, options: dict, actions: list[np.ndarray], wanted: set[int]) -> dict[int, Any]:
+    """Reset and step through ``actions``, keeping (frame, metadata) after each step index in ``wanted``."""
+    env.reset(seed=seed, options=options)
+    kept: dict[int, Any] = {}
+    if 0 in wanted:
+        kept[0] = (env.render_frame(), _frame_meta(env, 0))
+    for t, a in enumerate(actions, start=1):
+        env.step(a)
+        if t in wanted:
+            kept[t] = (env.render_frame(), _frame_meta(env, t))
+    return kept
+
+
+def _drive(env, seed: int) -> tuple[list[np.ndarray], list[int]]:
+    """The full episode under the pose-only pourer (no rendering): its actions and the steps with a stream."""
+    from policies import PoseOnlyPourer
+
+    obs, _ = env.reset(seed=seed)
+    pol = PoseOnlyPourer()
+    pol.reset()
+    actions, flowing = [], []
+    for t in range(1, MAX_STEPS + 1):
+        a = np.asarray(pol.act(obs), dtype=np.float32)
+        obs, _, terminated, _, info = env.step(a)
+        actions.append(a)
+        if info["in_flight"] > 0 and env.tilt_cmd > TILT_MIN:
+            flowing.append(t)
+        if terminated:
+            break
+    return actions, flowing
+
+
+def _write_png(path: Path, image: np.ndarray) -> None:
+    if image.ndim == 3:
+        image = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
+    if not cv2.imwrite(str(path), image):
+        raise OSError(f"could not write {path}")
+
+
+def run_job(job: EpisodeJob) -> list[tuple[dict, dict]]:
+    """Run one pair of episodes, write every candidate's files, return (positive, negative) records."""
+    env = _env(job.scene, job.motion)
+    rng = np.random.default_rng(list(job.choice_seed))
+    if job.kind == "pour":
+        actions, flowing = _drive(env, job.seed)
+        chosen = _spread(rng, flowing, job.frames)
+        variants = (("full", {}), ("empty", {"liquid_ml": 0.0}))
+    else:
+        actions = [np.zeros(4, dtype=np.float32)] * TAP_STEPS
+        chosen = _spread(rng, list(range(2, TAP_STEPS + 1)), job.frames)
+        variants = (("on", {"tap": True}), ("off", {"tap": False}))
+    if not chosen:
+        return []
+    wanted = set(chosen) | {t - 1 for t in chosen}
+    runs = []
+    for variant, options in variants:
+        kept = _run(env, job.seed, options, actions[: max(chosen)], wanted)
+        ep = env.episode
+        runs.append((variant, kept, {
+            "liquid": ep.liquid.name, "source": ep.source.name, "target": ep.target.name,
+            "background": ep.background.name, "volume_ml": round(float(ep.volume_ml), 3),
+        }))
+    split_dir = Path(job.split_dir)
+    (pos_variant, pos_kept, _), (neg_variant, neg_kept, _) = runs
+    pairs = []
+    for t in chosen:
+        if pos_kept[t][0].liquid_mask.sum() < job.min_liquid_pixels or neg_kept[t][0].liquid_mask.any():
+            continue  # not clearly flowing (or, never seen, a "dry" frame with liquid): no pair
+        recs = []
+        for label, (variant, kept, ep_meta), partner in ((1, runs[0], neg_variant), (0, runs[1], pos_variant)):
+            name = f"{job.kind}_{job.index:05d}_t{t:03d}_{variant}.png"
+            frame, meta = kept[t]
+            _write_png(split_dir / "images" / name, frame.rgb)
+            _write_png(split_dir / "prev" / name, kept[t - 1][0].rgb)
+            _write_png(split_dir / MASK_DIRS[job.split] / name, frame.liquid_mask.astype(np.uint8) * 255)
+            rec = {
+                "file": f"images/{name}",
+                "label": label,
+                "kind": job.kind,
+                "variant": variant,
+                "pair": f"images/{job.kind}_{job.index:05d}_t{t:03d}_{partner}.png",
+                "prev": f"prev/{name}",
+                "liquid_pixels": int(frame.liquid_mask.sum()),
+                **ep_meta,
+                "motion": job.motion,
+                "episode": job.index,
+                "episode_seed": job.seed,
+                **meta,
+            }
+            if job.split != "train":
+                rec["mask"] = f"{MASK_DIRS[job.split]}/{name}"
+            recs.append(rec)
+        pairs.append((recs[0], recs[1]))
+    return pairs
+
+
+# --- the whole dataset --------------------------------------------------------------------
+def _jobs(cfg: CollectConfig, out: Path, split: str, kind: str, start: int, count: int) -> list[EpisodeJob]:
+    split_id, kind_id = SPLITS.index(split), ("pour", "tap").index(kind)
+    frames = cfg.frames_per_episode if kind == "pour" else cfg.frames_per_tap_episode
+    return [
+        EpisodeJob(split, kind, i, cfg.episode_seed(split, kind, i), MOTIONS[i % len(MOTIONS)], cfg.scene_for(split),
+                   str(out / split), frames, cfg.min_liquid_pixels, (cfg.seed, split_id, kind_id, i))
+        for i in range(start, start + count)
+    ]
+
+
+def _plan(cfg: CollectConfig) -> dict[tuple[str, str], int]:
+    """Episodes per (split, kind): the pairs needed over the frames per episode, plus 8 %."""
+    plan = {}
+    for split in SPLITS:
+        for kind, n in cfg.pairs_needed(split).items():
+            per_ep = cfg.frames_per_episode if kind == "pour" else cfg.frames_per_tap_episode
+            plan[(split, kind)] = math.ceil(n * 1.08 / per_ep) if n else 0
+    return plan
+
+
+def planned_episodes(cfg: CollectConfig) -> int:
+    """How many episode pairs :func:`collect` will run at first (for a progress bar)."""
+    return sum(_plan(cfg).values())
+
+
+def _remove_pair_files(out: Path, split: str, pair: tuple[dict, dict]) -> None:
+    for rec in pair:
+        name = Path(rec["file"]).name
+        for folder in ("images", "prev", MASK_DIRS[split]):
+            (out / split / folder / name).unlink(missing_ok=True)
+
+
+def _prepare(out: Path, overwrite: bool) -> None:
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"output {str(out)!r} exists and is not a directory")
+    ours = [out / s for s in SPLITS] + [out / "dataset.json", out / "contact_sheets"]
+    if any(p.exists() for p in ours):
+        if not overwrite:
+            raise ValueError(f"output directory {str(out)!r} already holds a dataset; pass overwrite (--overwrite)")
+        for p in ours:
+            if p.is_dir():
+                shutil.rmtree(p)
+            elif p.exists():
+                p.unlink()
+    for split in SPLITS:
+        for folder in ("images", "prev", MASK_DIRS[split]):
+            (out / split / folder).mkdir(parents=True, exist_ok=True)
+
+
+def collect(
+    out: str | Path,
+    config: CollectConfig | None = None,
+    workers: int = 1,
+    progress: Callable[[int], None] | None = None,
+    overwrite: bool = False,
+) -> dict[str, Any]:
+    """Make the dataset in ``out``; returns (and writes as ``dataset.json``) its summary.
+
+    Episodes are planned with a small margin over the pairs each split needs;
+    if the margin is not enough (a pour that never flowed), more episodes run,
+    still deterministically. Surplus pairs are dropped by a seeded draw, files
+    and all.
+    """
+    cfg = config or CollectConfig()
+    if not (isinstance(workers, int) and workers >= 1):
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    out = Path(out)
+    t0 = time.perf_counter()
+    _prepare(out, overwrite)
+    pools: dict[tuple[str, str], list] = {}
+    next_index: dict[tuple[str, str], int] = {}
+    todo: list[EpisodeJob] = []
+    for (split, kind), count in _plan(cfg).items():
+        pools[(split, kind)] = []
+        todo += _jobs(cfg, out, split, kind, 0, count)
+        next_index[(split, kind)] = count
+    pool = ProcessPoolExecutor(max_workers=workers) if workers > 1 else None
+    episodes = 0
+    try:
+        for _round in range(20):
+            if not todo:
+                break
+            results = pool.map(run_job, todo, chunksize=1) if pool else map(run_job, todo)
+            for job, pairs in zip(todo, results):
+                pools[(job.split, job.kind)].extend(pairs)
+                episodes += 1
+                if progress:
+                    progress(1)
+            todo = []
+            for (split, kind), n in ((k, cfg.pairs_needed(k[0])[k[1]]) for k in pools):
+                short = n - len(pools[(split, kind)])
+                if short > 0:
+                    per_ep = cfg.frames_per_episode if kind == "pour" else cfg.frames_per_tap_episode
+                    count = math.ceil(short * 1.3 / per_ep) + 1
+                    todo += _jobs(cfg, out, split, kind, next_index[(split, kind)], count)
+                    next_index[(split, kind)] += count
+        if todo:
+            raise RuntimeError("could not collect enough flowing frames after 20 rounds of episodes")
+    finally:
+        if pool:
+            pool.shutdown()
+        else:
+            close_envs()
+
+    summary: dict[str, Any] = {"version": DATASET_VERSION, "seed": cfg.seed, "sizes": {}, "counts": {}}
+    for split in SPLITS:
+        chosen: list[dict] = []
+        for kind, n in cfg.pairs_needed(split).items():
+            candidates = pools[(split, kind)]
+            rng = np.random.default_rng([cfg.seed, SPLITS.index(split), ("pour", "tap").index(kind), 99])
+            keep = set(rng.choice(len(candidates), size=n, replace=False).tolist()) if n else set()
+            for i, pair in enumerate(candidates):
+                if i in keep:
+                    chosen.extend(pair)
+                else:
+                    _remove_pair_files(out, split, pair)
+        with (out / split / "manifest.jsonl").open("w") as f:
+            for rec in chosen:
+                f.write(json.dumps(rec, sort_keys=True) + "\n")
+        summary["sizes"][split] = len(chosen)
+        summary["counts"][split] = _counts(chosen)
+    summary.update(
+        scenes={s: cfg.scene_for(s).name for s in SPLITS},
+        tap_fraction=cfg.tap_fraction,
+        frames_per_episode=cfg.frames_per_episode,
+        frames_per_tap_episode=cfg.frames_per_tap_episode,
+        min_liquid_pixels=cfg.min_liquid_pixels,
+        episodes=episodes,
+        workers=workers,
+        generation_seconds=round(time.perf_counter() - t0, 1),
+        mask_dirs=MASK_DIRS,
+    )
+    (out / "dataset.json").write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
+    return summary
+
+
+def _counts(records: list[dict]) -> dict[str, Any]:
+    def tally(key: str) -> dict[str, int]:
+        out: dict[str, int] = {}
+        for r in records:
+            out[str(r[key])] = out.get(str(r[key]), 0) + 1
+        return dict(sorted(out.items()))
+
+    return {"label": tally("label"), "kind": tally("kind"), "liquid": tally("liquid")}

@@ -1,0 +1,273 @@
+"""Reading, checking and looking at a dataset made by :mod:`pourit_gym.collect`.
+
+The readers here are the only way the project opens dataset files, so a
+missing or corrupt file always ends in a :class:`DatasetError` that names it.
+:func:`check_dataset` reads *everything* and lists every problem by file
+instead of stopping at the first; :func:`contact_sheets` draws one PNG grid per
+split (each positive beside its empty-source partner, mask outlined) so a
+person can see what the models will learn from.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+SPLITS = ("train", "test_seen", "test_unseen")
+MASK_DIRS = {"train": "masks_full_supervision", "test_seen": "masks", "test_unseen": "masks"}
+REQUIRED_KEYS = (
+    "file", "label", "kind", "pair", "prev", "liquid", "source", "target", "background", "camera",
+    "true_poses", "pose_estimates", "episode_seed", "frame",
+)
+
+
+class DatasetError(ValueError):
+    """A missing, unreadable or malformed dataset file; the message names the file."""
+
+
+def read_manifest(split_dir: str | Path) -> list[dict[str, Any]]:
+    """The split's records, validated line by line (errors give ``manifest.jsonl:LINE``)."""
+    path = Path(split_dir) / "manifest.jsonl"
+    if not path.is_file():
+        raise DatasetError(f"manifest not found: {path}")
+    records = []
+    for i, line in enumerate(path.read_text().splitlines(), start=1):
+        if not line.strip():
+            continue
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError as exc:
+            raise DatasetError(f"{path}:{i}: not valid JSON ({exc.msg})") from None
+        if not isinstance(rec, dict):
+            raise DatasetError(f"{path}:{i}: expected a JSON object, got {type(rec).__name__}")
+        missing = [k for k in REQUIRED_KEYS if k not in rec]
+        if missing:
+            raise DatasetError(f"{path}:{i}: missing key(s) {missing}")
+        if rec["label"] not in (0, 1):
+            raise DatasetError(f"{path}:{i}: label must be 0 or 1, got {rec['label']!r}")
+        records.append(rec)
+    return records
+
+
+def read_image(path: str | Path) -> np.ndarray:
+    """(H, W, 3) uint8 RGB."""
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError(f"image not found: {path}")
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if img is None:
+        raise DatasetError(f"image is corrupt or not an image: {path}")
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+def read_mask(path: str | Path, shape: tuple[int, int] | None = None) -> np.ndarray:
+    """(H, W) bool from a 0/255 PNG; anything else (grey levels, wrong size) is an error."""
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError(f"mask not found: {path}")
+    m = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if m is None:
+        raise DatasetError(f"mask is corrupt or not an image: {path}")
+    if m.ndim != 2 or m.dtype != np.uint8:
+        raise DatasetError(f"mask must be a single-channel 8-bit PNG, got shape {m.shape} {m.dtype}: {path}")
+    if shape is not None and m.shape != tuple(shape):
+        raise DatasetError(f"mask is {m.shape[1]}x{m.shape[0]}, its image {shape[1]}x{shape[0]}: {path}")
+    values = np.unique(m)
+    if not set(values.tolist()) <= {0, 255}:
+        raise DatasetError(f"mask is not binary (values {values[:6].tolist()}...; expected 0/255): {path}")
+    return m > 0
+
+
+# --- check -------------------------------------------------------------------------------
+@dataclass
+class Problem:
+    file: str
+    message: str
+
+
+@dataclass
+class CheckReport:
+    root: Path
+    problems: list[Problem] = field(default_factory=list)
+    sizes: dict[str, int] = field(default_factory=dict)
+    labels: dict[str, dict[str, int]] = field(default_factory=dict)
+    liquids: dict[str, dict[str, int]] = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+    def add(self, file: str | Path, message: str) -> None:
+        self.problems.append(Problem(str(file), message))
+
+    def format(self) -> str:
+        lines = []
+        for split, n in self.sizes.items():
+            lab = self.labels.get(split, {})
+            liq = ", ".join(f"{k} {v}" for k, v in self.liquids.get(split, {}).items())
+            lines.append(f"{split}: {n} images, {lab.get('1', 0)} positive / {lab.get('0', 0)} negative ({liq})")
+        for p in self.problems:
+            lines.append(f"PROBLEM {p.file}: {p.message}")
+        lines.append(f"{self.root}: OK" if self.ok else f"{self.root}: {len(self.problems)} problem(s)")
+        return "\n".join(lines)
+
+
+def _tally(records: list[dict], key: str) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for r in records:
+        out[str(r[key])] = out.get(str(r[key]), 0) + 1
+    return dict(sorted(out.items()))
+
+
+def _check_split(root: Path, split: str, expected: int | None, rep: CheckReport) -> None:
+    d = root / split
+    try:
+        records = read_manifest(d)
+    except DatasetError as exc:
+        rep.add(d / "manifest.jsonl", str(exc))
+        return
+    rep.sizes[split] = len(records)
+    rep.labels[split] = _tally(records, "label")
+    rep.liquids[split] = _tally([r for r in records if r["label"] == 1], "liquid")
+    if expected is not None and len(records) != expected:
+        rep.add(d / "manifest.jsonl", f"{len(records)} records, dataset.json says {expected}")
+    if rep.labels[split].get("1", 0) != rep.labels[split].get("0", 0):
+        rep.add(d / "manifest.jsonl", f"classes not balanced: {rep.labels[split]}")
+    by_file = {}
+    for r in records:
+        if r["file"] in by_file:
+            rep.add(d / r["file"], "listed twice in the manifest")
+        by_file[r["file"]] = r
+    mask_dir = d / MASK_DIRS[split]
+    check_masks = split != "train" or mask_dir.is_dir()
+    for r in records:
+        img_path = d / r["file"]
+        if not r["file"].startswith("images/"):
+            rep.add(img_path, "image path must be under images/")
+        if split == "train" and "mask" in r:
+            rep.add(img_path, "train records must not reference masks (image-level labels only)")
+        partner = by_file.get(r["pair"])
+        if partner is None:
+            rep.add(img_path, f"pair {r['pair']} is not in the manifest")
+        elif (partner["label"] == r["label"] or partner["episode_seed"] != r["episode_seed"]
+              or partner["frame"] != r["frame"] or partner["pair"] != r["file"]):
+            rep.add(img_path, f"pair {r['pair']} is not its opposite-label partner at the same seed and frame")
+        shape = (int(r["camera"]["height"]), int(r["camera"]["width"]))
+        for what, path in (("image", img_path), ("previous frame", d / r["prev"])):
+            try:
+                img = read_image(path)
+            except DatasetError as exc:
+                rep.add(path, str(exc))
+                continue
+            if img.shape[:2] != shape:
+                rep.add(path, f"{what} is {img.shape[1]}x{img.shape[0]}, manifest says {shape[1]}x{shape[0]}")
+        if check_masks:
+            mpath = d / r["mask"] if split != "train" and "mask" in r else mask_dir / Path(r["file"]).name
+            try:
+                m = read_mask(mpath, shape)
+            except DatasetError as exc:
+                rep.add(mpath, str(exc))
+                continue
+            if (r["label"] == 1) != bool(m.any()):
+                rep.add(mpath, f"label {r['label']} but the mask has {int(m.sum())} liquid pixels")
+    listed = {Path(r["file"]).name for r in records}
+    for folder in ("images", "prev", MASK_DIRS[split]):
+        if (d / folder).is_dir():
+            for p in sorted((d / folder).iterdir()):
+                if p.name not in listed:
+                    rep.add(p, "file not listed in the manifest")
+
+
+def check_dataset(root: str | Path) -> CheckReport:
+    """Read every file of the dataset; return every problem found, by file."""
+    root = Path(root)
+    if not root.is_dir():
+        raise DatasetError(f"dataset directory not found: {root}")
+    rep = CheckReport(root)
+    sizes: dict[str, int] = {}
+    meta = root / "dataset.json"
+    try:
+        sizes = json.loads(meta.read_text())["sizes"]
+    except FileNotFoundError:
+        rep.add(meta, "missing (the dataset is incomplete: collect did not finish)")
+    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+        rep.add(meta, f"malformed: {exc}")
+    for split in SPLITS:
+        _check_split(root, split, sizes.get(split) if isinstance(sizes, dict) else None, rep)
+    return rep
+
+
+# --- contact sheets --------------------------------------------------------------------------
+def _tile(rgb: np.ndarray, mask: np.ndarray | None, caption: str, size: int) -> np.ndarray:
+    img = cv2.resize(rgb, (size, size), interpolation=cv2.INTER_AREA)
+    if mask is not None and mask.any():
+        m = cv2.resize(mask.astype(np.uint8), (size, size), interpolation=cv2.INTER_NEAREST)
+        m = cv2.dilate(m, np.ones((7, 7), np.uint8))  # outline around the stream, not over it: it stays visible
+        contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        cv2.drawContours(img, contours, -1, (255, 0, 255), 1)
+    cv2.rectangle(img, (0, 0), (size - 1, 15), (0, 0, 0), -1)
+    cv2.putText(img, caption, (3, 11), cv2.FONT_HERSHEY_SIMPLEX, 0.38, (255, 255, 255), 1, cv2.LINE_AA)
+    return img
+
+
+def contact_sheet(root: str | Path, split: str, n: int = 48, seed: int = 0, tile: int = 256) -> np.ndarray:
+    """An RGB grid of ``n`` images: random positives (spread over the liquids), each beside its partner."""
+    if split not in SPLITS:
+        raise ValueError(f"unknown split {split!r}; expected one of {list(SPLITS)}")
+    if n < 2 or n % 2:
+        raise ValueError(f"n must be an even number >= 2 (positive + partner), got {n}")
+    d = Path(root) / split
+    records = read_manifest(d)
+    by_file = {r["file"]: r for r in records}
+    rng = np.random.default_rng(seed)
+    by_liquid: dict[str, list[dict]] = {}
+    for r in records:
+        if r["label"] == 1:
+            by_liquid.setdefault(r["liquid"], []).append(r)
+    queues = [list(rng.permutation(len(v))) for v in by_liquid.values()]
+    groups = list(by_liquid.values())
+    picks: list[dict] = []
+    while len(picks) < n // 2 and any(queues):  # round-robin over liquids: clear and opaque both show
+        for g, q in zip(groups, queues):
+            if q and len(picks) < n // 2:
+                picks.append(g[q.pop()])
+    cols = 8
+    tiles = []
+    mask_dir = d / MASK_DIRS[split]
+    for pos in picks:
+        for r in (pos, by_file.get(pos["pair"])):
+            if r is None:
+                continue
+            mpath = mask_dir / Path(r["file"]).name
+            mask = read_mask(mpath) if mpath.is_file() else None
+            sign = "+" if r["label"] else "-"
+            caption = f"{sign} {r['liquid']} {r['kind']} f{r['frame']}"
+            tiles.append(_tile(read_image(d / r["file"]), mask, caption, tile))
+    if not tiles:
+        raise DatasetError(f"{d / 'manifest.jsonl'}: no positive images to show")
+    rows = -(-len(tiles) // cols)
+    sheet = np.full((rows * tile, cols * tile, 3), 255, np.uint8)
+    for i, t in enumerate(tiles):
+        y, x = divmod(i, cols)
+        sheet[y * tile:(y + 1) * tile, x * tile:(x + 1) * tile] = t
+    return sheet
+
+
+def contact_sheets(root: str | Path, out: str | Path | None = None, n: int = 48, seed: int = 0) -> list[Path]:
+    """One PNG per split in ``out`` (default ``ROOT/contact_sheets``)."""
+    root = Path(root)
+    if not root.is_dir():
+        raise DatasetError(f"dataset directory not found: {root}")
+    out = Path(out) if out is not None else root / "contact_sheets"
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for split in SPLITS:
+        path = out / f"{split}.png"
+        cv2.imwrite(str(path), cv2.cvtColor(contact_sheet(root, split, n, seed), cv2.COLOR_RGB2BGR))
+        paths.append(path)
+    return paths
