@@ -169,6 +169,23 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_train(args: argparse.Namespace) -> int:
+    from perception.train import TrainConfig, train
+
+    cfg = TrainConfig.from_file(
+        args.config,
+        method=args.method,
+        seed=args.seed,
+        iterations=args.iterations,
+        use_pos=False if args.no_pos else None,
+        use_neg=False if args.no_neg else None,
+        threads=args.threads,
+    )
+    path = train(cfg, args.data, args.out)
+    print(f"wrote {path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     fmt = argparse.ArgumentDefaultsHelpFormatter
     parser = argparse.ArgumentParser(prog="pourit", description="PourIt! gym: simulated vision-based robotic pouring.")
@@ -226,6 +243,20 @@ def build_parser() -> argparse.ArgumentParser:
                    help="JSON scene file: replaces the seen/unseen presets for every split")
     p.add_argument("--overwrite", action="store_true", help="replace a dataset already in --out")
     p.set_defaults(func=cmd_collect)
+
+    p = sub.add_parser("train", help="train a weakly supervised liquid segmenter (PourIt!, plain CAM)",
+                       formatter_class=fmt)
+    p.add_argument("--method", default="pourit", help="pourit (CAM + feature contrast) or cam (no contrast)")
+    p.add_argument("--config", type=Path, default=Path(__file__).resolve().parent.parent / "perception" / "configs"
+                   / "pourit_b0.json", help="training config (JSON)")
+    p.add_argument("--data", type=Path, default=Path("data/pourit_sim"), help="dataset made by `pourit collect`")
+    p.add_argument("--out", type=Path, default=Path("runs/pourit"), help="output folder (model.pt, log.jsonl)")
+    p.add_argument("--seed", type=int, default=None, help="seed (default: the config's)")
+    p.add_argument("--iterations", type=int, default=None, help="iterations (default: the config's)")
+    p.add_argument("--threads", type=int, default=None, help="torch threads (default: the config's)")
+    p.add_argument("--no-pos", action="store_true", help="ablation: drop L_pos")
+    p.add_argument("--no-neg", action="store_true", help="ablation: drop L_neg")
+    p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("dataset", help="check a dataset or draw its contact sheets", formatter_class=fmt)
     p.add_argument("action", choices=("check", "sheet"), help="check: verify every file; sheet: one PNG grid per split")
