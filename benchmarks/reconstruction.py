@@ -12,8 +12,8 @@ source's stream plane, paper Sec. 3.5) and compared with the true particles:
   where both exist (:func:`perception.geometry.liquid_to_target_distance`).
 
 Rows: (a) ground-truth mask + true poses, (b) ground-truth mask + pose-stub
-poses (what the env's ``perception="oracle"`` sees), (c) PourIt! mask + pose-stub
-poses — reported once a PourIt! checkpoint ships (issue 5).
+poses (what the env's ``perception="oracle"`` sees), (c) the shipped PourIt! model's
+mask + pose-stub poses (``perception="pourit"``), when its checkpoint is there.
 Target for (a): median point error ≤ 5 mm and median distance error ≤ 5 mm.
 """
 
@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from perception.geometry import liquid_to_target_distance
+from perception.segmenter import SHIPPED
 from policies import PoseOnlyPourer
 from pourit_gym.env import PourEnv
 from pourit_gym.liquid_distance import lift_stream, mouth_center
@@ -56,8 +57,9 @@ def _truth_as_estimate(position: np.ndarray, rotation: np.ndarray, size: np.ndar
     return PoseEstimate(position, rotation, size, np.zeros(3), 0.0)
 
 
-def collect(episodes: int, seed: int) -> dict[str, dict[str, list[float]]]:
-    errors = {row: {"points": [], "distance": []} for row in ("gt_mask_true_pose", "gt_mask_stub_pose")}
+def collect(episodes: int, seed: int, segmenter=None) -> dict[str, dict[str, list[float]]]:
+    rows = ["gt_mask_true_pose", "gt_mask_stub_pose"] + (["pourit_mask_stub_pose"] if segmenter is not None else [])
+    errors = {row: {"points": [], "distance": []} for row in rows}
     envs = {m: PourEnv(motion=m, perception="none") for m in MOTIONS}
     policy = PoseOnlyPourer()
     for ep in range(episodes):
@@ -76,8 +78,14 @@ def collect(episodes: int, seed: int) -> dict[str, dict[str, list[float]]]:
                     "source": _truth_as_estimate(src_c, src_R, np.array([ep_scene.source.height, 0])),
                     "target": _truth_as_estimate(tgt_c, tgt_R, np.array([ep_scene.target.height, 0])),
                 }
-                for row, est in (("gt_mask_true_pose", truth), ("gt_mask_stub_pose", env.pose_estimates())):
-                    stream = lift_stream(frame.liquid_mask, env.camera, est["source"])
+                cases = [
+                    ("gt_mask_true_pose", truth, frame.liquid_mask),
+                    ("gt_mask_stub_pose", env.pose_estimates(), frame.liquid_mask),
+                ]
+                if segmenter is not None:
+                    cases.append(("pourit_mask_stub_pose", env.pose_estimates(), segmenter.predict(frame.rgb).mask))
+                for row, est, mask in cases:
+                    stream = lift_stream(mask, env.camera, est["source"])
                     if len(stream) == 0:
                         continue
                     errors[row]["points"].extend((1000 * distance_to_polyline(stream, particles)).tolist())
@@ -105,7 +113,8 @@ def summarise(errors: dict[str, dict[str, list[float]]]) -> list[dict]:
                 "distance_median_mm": float(np.median(dist)) if dist.size else float("nan"),
             }
         )
-    rows.append({"row": "pourit_mask_stub_pose", "status": "needs the PourIt! checkpoint (issue 5)"})
+    if "pourit_mask_stub_pose" not in errors:
+        rows.append({"row": "pourit_mask_stub_pose", "status": "needs the PourIt! checkpoint (issue 5)"})
     return rows
 
 
@@ -122,7 +131,12 @@ def main(argv: list[str] | None = None) -> list[dict]:
     parser.add_argument("--seed", type=int, default=100, help="first episode seed (default: 100)")
     parser.add_argument("--json", type=Path, default=None, help="write the results as JSON here")
     args = parser.parse_args(argv)
-    rows = summarise(collect(args.episodes, args.seed))
+    segmenter = None
+    if SHIPPED["pourit"].is_file():
+        from perception.segmenter import PourItSegmenter
+
+        segmenter = PourItSegmenter.shipped("pourit")
+    rows = summarise(collect(args.episodes, args.seed, segmenter))
     print(f"3D stream reconstruction, {args.episodes} pours (seeds {args.seed}..), {platform.machine()}")
     print("| row | stream point error median / p90 (mm) | distance error median (mm) | frames |")
     print("|---|---:|---:|---:|")

@@ -34,7 +34,9 @@ class SegmentationResult:
 class PourItSegmenter:
     """A trained classifier used as a liquid segmenter (CAM thresholded at ``sigma``)."""
 
-    def __init__(self, checkpoint: str | Path | None = None, sigma: float = 0.5, flip: bool = True, threads: int | None = None):
+    def __init__(
+        self, checkpoint: str | Path | None = None, sigma: float = 0.5, flip: bool = True, threads: int | None = None
+    ):
         path = Path(checkpoint) if checkpoint is not None else SHIPPED["pourit"]
         if not 0.0 < sigma < 1.0:
             raise ValueError(f"sigma must be in (0, 1), got {sigma!r}")
@@ -50,7 +52,7 @@ class PourItSegmenter:
             torch.set_num_threads(threads)
 
     @classmethod
-    def shipped(cls, name: str, **kwargs) -> "PourItSegmenter":
+    def shipped(cls, name: str, **kwargs) -> PourItSegmenter:
         if name not in SHIPPED:
             raise ValueError(f"no shipped segmenter {name!r}; expected one of {sorted(SHIPPED)}")
         return cls(SHIPPED[name], **kwargs)

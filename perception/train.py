@@ -77,7 +77,7 @@ class TrainConfig:
         return self.use_pos, self.use_neg
 
     @classmethod
-    def from_file(cls, path: str | Path, **overrides: Any) -> "TrainConfig":
+    def from_file(cls, path: str | Path, **overrides: Any) -> TrainConfig:
         path = Path(path)
         if not path.is_file():
             raise ValueError(f"config file not found: {str(path)!r}")
@@ -167,8 +167,13 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, progress: bool = 
             optim.step()
             acc = float(((logits.detach().reshape(-1) > 0) == (labels > 0.5)).float().mean())
             rec = {
-                "step": step, "loss": float(loss.detach()), "l_cls": float(l_cls.detach()),
-                "l_pos": float(l_pos.detach()), "l_neg": float(l_neg.detach()), "acc": acc, "lr_head": optim.param_groups[1]["lr"],
+                "step": step,
+                "loss": float(loss.detach()),
+                "l_cls": float(l_cls.detach()),
+                "l_pos": float(l_pos.detach()),
+                "l_neg": float(l_neg.detach()),
+                "acc": acc,
+                "lr_head": optim.param_groups[1]["lr"],
                 "elapsed_s": time.perf_counter() - t0,
             }
             step += 1

@@ -29,22 +29,25 @@ def _flush_c_stdio() -> None:
 
 @contextlib.contextmanager
 def _quiet_stdout() -> Iterator[None]:
-    """Silence what the C library prints on stdout (``argv[0]=``, the build time) at import and connect."""
-    try:
-        fd = sys.stdout.fileno()
-    except (AttributeError, OSError, ValueError):
-        yield
-        return
-    sys.stdout.flush()
-    saved = os.dup(fd)
+    """Silence what the C library prints (``argv[0]=`` on stdout, the build time on stderr)."""
+    streams = []
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            streams.append(stream.fileno())
+            stream.flush()
+        except (AttributeError, OSError, ValueError):
+            pass  # replaced by a capturing object (pytest, notebooks): nothing to silence at fd level
+    saved = [os.dup(fd) for fd in streams]
     try:
         with open(os.devnull, "w") as devnull:
-            os.dup2(devnull.fileno(), fd)
+            for fd in streams:
+                os.dup2(devnull.fileno(), fd)
             yield
-            _flush_c_stdio()  # C's buffer must empty into /dev/null, not into the restored stdout
+            _flush_c_stdio()  # C's buffers must empty into /dev/null, not into the restored streams
     finally:
-        os.dup2(saved, fd)
-        os.close(saved)
+        for fd, keep in zip(streams, saved):
+            os.dup2(keep, fd)
+            os.close(keep)
 
 
 with _quiet_stdout():

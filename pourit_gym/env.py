@@ -34,7 +34,7 @@ WORKSPACE_HIGH = np.array([0.8, 0.45, 0.6])
 N_DISTRACTORS = 4
 FAUCET_HEIGHT = 0.3
 PARKED = np.array([0.0, 0.0, -5.0])
-PERCEPTION_NAMES = ("oracle", "none")
+PERCEPTION_NAMES = ("oracle", "none", "pourit", "cam")  # the last two load shipped checkpoints
 
 
 @dataclass
@@ -124,8 +124,9 @@ class PourEnv(gym.Env):
     * ``motion``: ``"static"``, ``"linear"`` or ``"random"``.
     * ``scene``: ``"seen"``, ``"unseen"``, a path to a JSON scene file, a dict or
       a :class:`~pourit_gym.scene_config.SceneConfig`.
-    * ``perception``: ``"oracle"`` (ground-truth mask), ``"none"``, or an object
-      with ``predict(rgb)`` returning a mask (or something with ``.mask``).
+    * ``perception``: ``"oracle"`` (ground-truth mask), ``"none"``, ``"pourit"`` /
+      ``"cam"`` (the shipped PourIt! / plain-CAM checkpoints), or an object with
+      ``predict(rgb)`` returning a mask (or something with ``.mask``).
     * ``render_mode``: ``None`` or ``"rgb_array"``.
     * ``pose_noise``: a :class:`~pourit_gym.pose_stub.PoseNoise`.
     * ``n_units``: number of liquid particles (units of volume); ``control_hz``,
@@ -158,6 +159,10 @@ class PourEnv(gym.Env):
                     f"unknown perception {perception!r}; expected one of {PERCEPTION_NAMES} "
                     "or an object with a predict(rgb) method"
                 )
+            if perception in ("pourit", "cam"):
+                from perception.segmenter import PourItSegmenter  # torch only when a learned model is asked for
+
+                perception = PourItSegmenter.shipped(perception)
         elif not callable(getattr(perception, "predict", None)):
             raise ValueError(f"perception object {perception!r} has no predict(rgb) method")
         if not (isinstance(n_units, int) and 50 <= n_units <= 20000):

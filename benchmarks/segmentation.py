@@ -1,0 +1,99 @@
+"""Liquid segmentation on the sim dataset: the paper's Tab. 1 / Tab. 4 layout, plus perception speed.
+
+    python -m benchmarks.segmentation --dataset data/pourit_sim --methods pourit cam --json results/segmentation.json
+
+Rows are methods, columns the ``test_seen`` and ``test_unseen`` splits; each cell
+is the mIoU of SPEC §3 (mean over σ ∈ {0.5, 0.7} of the mean of background and
+liquid IoU, one confusion matrix per split over all its pixels). Every method is
+a segmenter with ``predict(rgb) -> result with .cam`` (the score map), run on the
+un-augmented test images. The timing column is the perception step — one 256²
+RGB frame in, mask out, batch 1 — median over frames, next to the paper's 15 Hz
+on an RTX 2070.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from perception.data import LiquidSegmentationDataset
+from perception.metrics import ConfusionMeter
+from perception.segmenter import SHIPPED, PourItSegmenter
+from pourit_gym.dataset_tools import read_image
+
+SPLITS = ("test_seen", "test_unseen")
+LABELS = {"pourit": "PourIt! (CAM + feature contrast)", "cam": "CAM (no contrast)"}
+
+
+def make_segmenter(name: str, checkpoints: dict[str, str]):
+    if name in checkpoints:
+        return PourItSegmenter(checkpoints[name])
+    if name in SHIPPED:
+        return PourItSegmenter.shipped(name)
+    raise ValueError(f"unknown method {name!r}; expected one of {sorted(SHIPPED)} or give --checkpoint {name}=PATH")
+
+
+def evaluate_split(segmenter, root: Path, split: str, limit: int | None) -> tuple[ConfusionMeter, list[float]]:
+    ds = LiquidSegmentationDataset(root, split)
+    meter, times = ConfusionMeter(), []
+    n = len(ds) if limit is None else min(limit, len(ds))
+    for i in range(n):
+        rgb = read_image(ds.dir / ds.records[i]["file"])
+        mask = np.asarray(ds[i]["mask"])
+        t0 = time.perf_counter()
+        res = segmenter.predict(rgb)
+        times.append(time.perf_counter() - t0)
+        meter.update(res.cam, mask == 1)
+    return meter, times
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--dataset", type=Path, default=Path("data/pourit_sim"), help="dataset root")
+    parser.add_argument("--methods", nargs="+", default=["pourit", "cam"], help="methods (rows)")
+    parser.add_argument(
+        "--checkpoint",
+        action="append",
+        default=[],
+        metavar="NAME=PATH",
+        help="evaluate a checkpoint of your own under NAME (repeatable)",
+    )
+    parser.add_argument("--limit", type=int, default=None, help="images per split (default: all)")
+    parser.add_argument("--threads", type=int, default=2, help="torch threads for the timing (default: 2)")
+    parser.add_argument("--json", type=Path, default=None, help="write the results as JSON here")
+    args = parser.parse_args(argv)
+    checkpoints = dict(c.split("=", 1) for c in args.checkpoint)
+    torch.set_num_threads(args.threads)
+    results: dict = {"dataset": str(args.dataset), "machine": platform.platform(), "threads": args.threads, "rows": {}}
+    for name in args.methods:
+        seg = make_segmenter(name, checkpoints)
+        row, all_times = {}, []
+        for split in SPLITS:
+            meter, times = evaluate_split(seg, args.dataset, split, args.limit)
+            row[split] = meter.report()
+            all_times += times[1:]  # the first call includes one-off start-up
+        row["perception_ms"] = 1000 * float(np.median(all_times))
+        row["perception_hz"] = 1.0 / float(np.median(all_times))
+        results["rows"][name] = row
+    print(f"Liquid segmentation mIoU (%) on {args.dataset} — {platform.machine()}, {args.threads} threads")
+    print("| method | test_seen | test_unseen | perception step (ms, Hz) |")
+    print("|---|---:|---:|---:|")
+    for name, row in results["rows"].items():
+        print(
+            f"| {LABELS.get(name, name)} | {row['test_seen']['mIoU']:.1f} | {row['test_unseen']['mIoU']:.1f} "
+            f"| {row['perception_ms']:.0f} ms ({row['perception_hz']:.1f} Hz) |"
+        )
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(results, indent=2))
+    return results
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,98 @@
+"""Training: determinism, ablation wiring, mask-free data path, config errors; the segmenter's loading."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from perception.segmenter import PourItSegmenter
+from perception.train import TrainConfig, learning_rate_factor, train
+from tests.test_collect import small_dataset
+
+TINY = dict(
+    backbone="mit_b0",
+    image_size=64,
+    batch_size=4,
+    iterations=3,
+    warmup_iterations=1,
+    lr_warmup_iterations=1,
+    eval_every=3,
+    eval_images=4,
+    threads=1,
+)
+
+
+@pytest.fixture(scope="module")
+def ds(tmp_path_factory) -> Path:
+    return small_dataset(tmp_path_factory, 2)
+
+
+def _log(run: Path) -> list[dict]:
+    return [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
+
+
+def test_same_seed_same_training_curve(ds, tmp_path):
+    a = _log(train(TrainConfig(**TINY), ds, tmp_path / "a", progress=False).parent)
+    b = _log(train(TrainConfig(**TINY), ds, tmp_path / "b", progress=False).parent)
+    assert [r["loss"] for r in a] == [r["loss"] for r in b]
+    assert a[-1]["val_mIoU"] == b[-1]["val_mIoU"]
+    assert a[1]["l_pos"] > 0 or a[1]["l_neg"] > 0 or a[2]["l_pos"] > 0  # contrast terms are on after warm-up
+
+
+def test_plain_cam_and_ablations_drop_the_contrast_terms(ds, tmp_path):
+    for kw in (dict(method="cam"), dict(use_pos=False, use_neg=False)):
+        log = _log(train(TrainConfig(**TINY, **kw), ds, tmp_path / str(kw), progress=False).parent)
+        assert all(r["loss"] == pytest.approx(r["l_cls"]) for r in log)
+    log = _log(train(TrainConfig(**TINY, use_pos=False), ds, tmp_path / "noneg", progress=False).parent)
+    assert all(r["loss"] == pytest.approx(r["l_cls"] + r["l_neg"]) for r in log)
+
+
+def test_training_never_opens_a_train_mask(ds, tmp_path, monkeypatch):
+    import cv2
+
+    real = cv2.imread
+
+    def guarded(path, *a, **k):
+        assert "masks_full_supervision" not in str(path), f"training read a train mask: {path}"
+        return real(path, *a, **k)
+
+    monkeypatch.setattr(cv2, "imread", guarded)
+    train(TrainConfig(**{**TINY, "iterations": 2}), ds, tmp_path / "g", progress=False)
+
+
+def test_lr_schedule_warms_up_then_decays():
+    cfg = TrainConfig(iterations=100, lr_warmup_iterations=10)
+    f = [learning_rate_factor(s, cfg) for s in range(100)]
+    assert f[0] == pytest.approx(0.1) and f[9] == pytest.approx(1.0)
+    assert all(a >= b for a, b in zip(f[10:], f[11:])) and f[-1] < 0.05
+
+
+def test_config_errors_name_the_value(tmp_path):
+    with pytest.raises(ValueError, match="'gan'"):
+        TrainConfig(method="gan")
+    p = tmp_path / "c.json"
+    p.write_text(json.dumps({"learning_rate": 1}))
+    with pytest.raises(ValueError, match="learning_rate"):
+        TrainConfig.from_file(p)
+    with pytest.raises(ValueError, match="not found"):
+        TrainConfig.from_file(tmp_path / "none.json")
+
+
+def test_segmenter_loads_strictly_and_predicts(ds, tmp_path):
+    ckpt = train(TrainConfig(**{**TINY, "iterations": 1}), ds, tmp_path / "s", progress=False)
+    cfg_json = ckpt.with_suffix(".json")
+    cfg_json.write_text((ckpt.parent / "config.json").read_text())
+    seg = PourItSegmenter(ckpt)
+    res = seg.predict(np.zeros((64, 64, 3), np.uint8))
+    assert res.cam.shape == res.mask.shape == (64, 64) and 0.0 <= res.score <= 1.0
+    with pytest.raises(ValueError, match="uint8"):
+        seg.predict(np.zeros((64, 64, 3), np.float32))
+    bad = tmp_path / "bad.pt"
+    torch.save({"nope": torch.zeros(1)}, bad)
+    bad.with_suffix(".json").write_text(cfg_json.read_text())
+    with pytest.raises(ValueError, match="bad.pt"):
+        PourItSegmenter(bad)
+    with pytest.raises(ValueError, match="not found"):
+        PourItSegmenter(tmp_path / "missing.pt")
