@@ -38,9 +38,13 @@ class PourItSegmenter:
         self, checkpoint: str | Path | None = None, sigma: float = 0.5, flip: bool = True, threads: int | None = None
     ):
         path = Path(checkpoint) if checkpoint is not None else SHIPPED["pourit"]
+        if not path.is_file():
+            raise ValueError(f"checkpoint {str(path)!r} not found")
         if not 0.0 < sigma < 1.0:
             raise ValueError(f"sigma must be in (0, 1), got {sigma!r}")
         config_path = path.with_suffix(".json")
+        if not config_path.is_file() and (path.parent / "config.json").is_file():
+            config_path = path.parent / "config.json"  # a `pourit train` run folder
         if not config_path.is_file():
             raise ValueError(f"checkpoint config {str(config_path)!r} not found (it sits next to the .pt file)")
         cfg = json.loads(config_path.read_text())
@@ -55,6 +59,11 @@ class PourItSegmenter:
     def shipped(cls, name: str, **kwargs) -> PourItSegmenter:
         if name not in SHIPPED:
             raise ValueError(f"no shipped segmenter {name!r}; expected one of {sorted(SHIPPED)}")
+        if not SHIPPED[name].is_file():
+            raise ValueError(
+                f"checkpoint {str(SHIPPED[name])!r} is missing: no trained {name!r} model ships in this checkout; "
+                f"train one with `pourit train --method {name}` and pass PourItSegmenter('runs/.../model.pt')"
+            )
         return cls(SHIPPED[name], **kwargs)
 
     def predict(self, rgb: np.ndarray) -> SegmentationResult:

@@ -56,6 +56,7 @@ class TrainConfig:
     eval_every: int = 250
     eval_images: int = 96
     threads: int = 1
+    paired_batches: bool = True
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -91,6 +92,40 @@ class TrainConfig:
             raise ValueError(f"config file {str(path)!r}: unknown key(s) {sorted(unknown)}")
         raw.update({k: v for k, v in overrides.items() if v is not None})
         return cls(**raw)
+
+
+class PairedBatchSampler(torch.utils.data.Sampler):
+    """Batches of (positive, its empty-source partner) pairs, shuffled by a seeded generator.
+
+    The collector keeps every positive with its negative twin (same trajectory and
+    scene, no liquid). Putting both in one batch makes the only difference the
+    classifier can use the liquid itself — the signal the paper's data pipeline is
+    built to isolate — which is what lets a from-scratch model learn it on a CPU
+    budget. Balanced by construction.
+    """
+
+    def __init__(self, records: list[dict], batch_size: int, generator: torch.Generator) -> None:
+        if batch_size < 2 or batch_size % 2:
+            raise ValueError(f"paired batches need an even batch_size >= 2, got {batch_size}")
+        index = {r["file"]: i for i, r in enumerate(records)}
+        self.pairs = []
+        for i, r in enumerate(records):
+            if r["label"] == 1:
+                j = index.get(r.get("pair"))
+                if j is None:
+                    raise ValueError(f"positive {r['file']!r} has no partner in the manifest (pair={r.get('pair')!r})")
+                self.pairs.append((i, j))
+        self.batch_size = batch_size
+        self.generator = generator
+
+    def __iter__(self):
+        order = torch.randperm(len(self.pairs), generator=self.generator).tolist()
+        per = self.batch_size // 2
+        for b in range(len(order) // per):
+            yield [k for p in order[b * per : (b + 1) * per] for k in self.pairs[p]]
+
+    def __len__(self) -> int:
+        return len(self.pairs) // (self.batch_size // 2)
 
 
 def learning_rate_factor(step: int, cfg: TrainConfig) -> float:
@@ -129,7 +164,10 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, progress: bool = 
     val_full = LiquidSegmentationDataset(data, "test_seen")
     pick = np.random.default_rng(cfg.seed).choice(len(val_full), min(cfg.eval_images, len(val_full)), replace=False)
     val_set = Subset(val_full, sorted(pick.tolist()))
-    loader = DataLoader(train_set, batch_size=cfg.batch_size, shuffle=True, drop_last=True, generator=gen)
+    if cfg.paired_batches:
+        loader = DataLoader(train_set, batch_sampler=PairedBatchSampler(train_set.records, cfg.batch_size, gen))
+    else:
+        loader = DataLoader(train_set, batch_size=cfg.batch_size, shuffle=True, drop_last=True, generator=gen)
 
     model = PourItClassifier(cfg.backbone, last_stride=cfg.last_stride)
     groups = model.param_groups(cfg.lr_backbone, cfg.lr_head, cfg.weight_decay)

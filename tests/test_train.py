@@ -96,3 +96,13 @@ def test_segmenter_loads_strictly_and_predicts(ds, tmp_path):
         PourItSegmenter(bad)
     with pytest.raises(ValueError, match="not found"):
         PourItSegmenter(tmp_path / "missing.pt")
+    assert PourItSegmenter(ckpt.parent / "model.pt").sigma == 0.5  # a run folder's config.json is found too
+
+
+def test_missing_shipped_checkpoint_is_a_clear_error(monkeypatch, tmp_path):
+    import perception.segmenter as seg
+    from pourit_gym.env import PourEnv
+
+    monkeypatch.setitem(seg.SHIPPED, "pourit", tmp_path / "pourit_b0.pt")
+    with pytest.raises(ValueError, match="pourit train"):
+        PourEnv(perception="pourit")
