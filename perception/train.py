@@ -43,8 +43,8 @@ class TrainConfig:
     last_stride: int = 1
     image_size: int = 256
     batch_size: int = 8
-    iterations: int = 1500
-    warmup_iterations: int = 150  # cls-only iterations before the contrast terms start
+    iterations: int = 1200
+    warmup_iterations: int = 120  # cls-only iterations before the contrast terms start
     lr_warmup_iterations: int = 50
     lr_backbone: float = 4e-4
     lr_head: float = 4e-3
@@ -53,7 +53,7 @@ class TrainConfig:
     contrast_eps: float = 0.7
     use_pos: bool = True
     use_neg: bool = True
-    eval_every: int = 250
+    eval_every: int = 300
     eval_images: int = 96
     threads: int = 1
     paired_batches: bool = True

@@ -106,3 +106,15 @@ def test_missing_shipped_checkpoint_is_a_clear_error(monkeypatch, tmp_path):
     monkeypatch.setitem(seg.SHIPPED, "pourit", tmp_path / "pourit_b0.pt")
     with pytest.raises(ValueError, match="pourit train"):
         PourEnv(perception="pourit")
+
+
+@pytest.mark.skipif(not __import__("perception.segmenter").segmenter.SHIPPED["pourit"].is_file(),
+                    reason="no shipped PourIt! checkpoint in this checkout")
+def test_shipped_pourit_model_runs_in_the_env():
+    from pourit_gym.env import PourEnv
+
+    env = PourEnv(perception="pourit")
+    obs, _ = env.reset(seed=0)
+    obs, *_ = env.step(np.zeros(4))
+    assert obs["liquid_distance"].shape == (3,)
+    env.close()
