@@ -44,7 +44,7 @@ class TrainConfig:
     image_size: int = 256
     batch_size: int = 8
     iterations: int = 1200
-    warmup_iterations: int = 120  # cls-only iterations before the contrast terms start
+    warmup_iterations: int = 600  # cls-only iterations before the contrast terms start (the classifier must work first)
     lr_warmup_iterations: int = 50
     lr_backbone: float = 4e-4
     lr_head: float = 4e-3
