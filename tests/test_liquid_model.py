@@ -15,14 +15,14 @@ CUP = SEEN_TARGETS[0]
 BODY0 = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
 
 
-def make_liquid(volume_ml=150.0, source=MUG, target_at=(0.0, 0.0, 0.0), n=400):
+def make_liquid(volume_ml=150.0, source=MUG, target_at=(0.0, 0.0, 0.0), n=400, target=CUP):
     liq = Liquid(
         n,
         volume_ml * 1e-6,
         source,
         build_pour_table(source),
         WATER,
-        TargetGeometry.from_spec(CUP, capacity(CUP)),
+        TargetGeometry.from_spec(target, capacity(target)),
         0.0,
         np.random.default_rng(0),
     )
@@ -100,16 +100,7 @@ def test_rim_hits_splash_both_ways():
 
 def test_overflow_spills_what_the_target_cannot_hold():
     tiny = ContainerSpec("thimble", ((0.0, 0.02), (0.03, 0.02)))
-    liq = Liquid(
-        300,
-        150e-6,
-        MUG,
-        build_pour_table(MUG),
-        WATER,
-        TargetGeometry.from_spec(tiny, capacity(tiny)),
-        0.0,
-        np.random.default_rng(0),
-    )
+    liq, _ = make_liquid(n=300, target=tiny)
     R = rot_x(np.radians(180)) @ BODY0
     centre = _centre_for_lip(liq, R, [0.0, 0.0, 0.2])  # right above the thimble's centre
     for _ in range(1200):
