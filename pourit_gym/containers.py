@@ -51,7 +51,6 @@ class PourTable:
 
     capacity: np.ndarray  # (n_tilts,) m^3
     surface_area: np.ndarray  # (n_tilts,) m^2
-    mouth_radius: float
 
     def at(self, tilt_deg: float) -> tuple[float, float]:
         """(capacity, surface area) at ``tilt_deg``, linearly interpolated."""
@@ -91,4 +90,4 @@ def build_pour_table(spec: ContainerSpec) -> PourTable:
         h = -pts[:, 0] * np.sin(t) + pts[:, 2] * np.cos(t)  # world-up height in the body frame
         caps.append(np.count_nonzero(h < lip_h) * cell)
         areas.append(max(np.count_nonzero((h < lip_h) & (h >= lip_h - band)) * cell / band, floor_area))
-    return PourTable(np.asarray(caps), np.asarray(areas), spec.mouth_radius)
+    return PourTable(np.asarray(caps), np.asarray(areas))

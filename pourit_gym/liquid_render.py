@@ -39,7 +39,6 @@ def draw_stream(
     uv, z = camera.project(positions)
     ok = z > camera.near
     width = np.where(ok, 2.0 * radii * camera.focal / np.where(ok, z, 1.0), 0.0)
-    seg_a = np.arange(len(positions) - 1)
     gaps = np.linalg.norm(positions[1:] - positions[:-1], axis=1)
     joined = (gaps < MAX_GAP) & ok[1:] & ok[:-1]
     depth = np.full((h, w), np.inf, np.float32)
@@ -53,7 +52,7 @@ def draw_stream(
             continue
         thick = max(1, int(round(width[i])))
         a = (int(pts[i, 0]), int(pts[i, 1]))
-        b = (int(pts[i + 1, 0]), int(pts[i + 1, 1])) if i < len(seg_a) and joined[i] else a
+        b = (int(pts[i + 1, 0]), int(pts[i + 1, 1])) if i < len(joined) and joined[i] else a
         cv2.line(coverage, a, b, 255, thick, cv2.LINE_AA, shift)
         cv2.line(depth, a, b, float(z[i]), thick, cv2.LINE_8, shift)
     visible = depth < scene_depth + 0.003
