@@ -31,6 +31,7 @@ from perception.data import Augment, LiquidClassificationDataset, LiquidSegmenta
 from perception.losses import feature_contrast_loss, total_loss
 from perception.metrics import ConfusionMeter
 from perception.models.classifier import BACKBONES, PourItClassifier, classification_loss
+from pourit_gym.scene_config import read_json_file
 
 CONFIG_DIR = Path(__file__).parent / "configs"
 METHODS = ("pourit", "cam")
@@ -79,13 +80,9 @@ class TrainConfig:
 
     @classmethod
     def from_file(cls, path: str | Path, **overrides: Any) -> TrainConfig:
-        path = Path(path)
-        if not path.is_file():
-            raise ValueError(f"config file not found: {str(path)!r}")
-        try:
-            raw = json.loads(path.read_text())
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"config file {str(path)!r} is not valid JSON: {exc}") from None
+        raw = read_json_file(path, "config file")
+        if not isinstance(raw, dict):
+            raise ValueError(f"config file {str(path)!r} must hold a JSON object, got {type(raw).__name__}")
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = set(raw) - known
         if unknown:

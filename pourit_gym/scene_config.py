@@ -329,16 +329,20 @@ def scene_from_dict(raw: dict, base_dir: Path | str = ".") -> SceneConfig:
     return dataclasses.replace(base, **changes)
 
 
-def load_scene_file(path: str | Path) -> SceneConfig:
-    """Read a JSON scene file; relative texture paths are relative to the file."""
+def read_json_file(path: str | Path, what: str) -> Any:
+    """Parse a JSON file; a missing or malformed one is a ValueError naming ``what`` and the path."""
     path = Path(path)
     if not path.is_file():
-        raise ValueError(f"scene file not found: {str(path)!r}")
+        raise ValueError(f"{what} not found: {str(path)!r}")
     try:
-        raw = json.loads(path.read_text())
+        return json.loads(path.read_text())
     except json.JSONDecodeError as exc:
-        raise ValueError(f"scene file {str(path)!r} is not valid JSON: {exc}") from None
-    return scene_from_dict(raw, path.parent)
+        raise ValueError(f"{what} {str(path)!r} is not valid JSON: {exc}") from None
+
+
+def load_scene_file(path: str | Path) -> SceneConfig:
+    """Read a JSON scene file; relative texture paths are relative to the file."""
+    return scene_from_dict(read_json_file(path, "scene file"), Path(path).parent)
 
 
 def resolve_scene(scene: str | Path | SceneConfig | dict) -> SceneConfig:
