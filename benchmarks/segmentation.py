@@ -39,15 +39,32 @@ def make_segmenter(name: str, checkpoints: dict[str, str]):
     raise ValueError(f"unknown method {name!r}; expected one of {sorted(SHIPPED)} or give --checkpoint {name}=PATH")
 
 
+def run_segmenter(segmenter, rgb: np.ndarray, record: dict, prev: np.ndarray | None = None):
+    """One perception step, given what the robot has at that frame, as the env gives it.
+
+    Segmenters that use the estimated poses (``predict_with_poses``) get the record's
+    camera and pose estimates; motion-based ones (``predict_pair``) the previous
+    control step's frame; the rest just the image.
+    """
+    if prev is not None and hasattr(segmenter, "predict_pair"):
+        return segmenter.predict_pair(prev, rgb)
+    if hasattr(segmenter, "predict_with_poses"):
+        cam, est = record["camera"], record["pose_estimates"]
+        return segmenter.predict_with_poses(rgb, cam["K"], cam["T_world_cam"], est["source"], est["target"])
+    return segmenter.predict(rgb)
+
+
 def evaluate_split(segmenter, root: Path, split: str, limit: int | None) -> tuple[ConfusionMeter, list[float]]:
     ds = LiquidSegmentationDataset(root, split)
     meter, times = ConfusionMeter(), []
     n = len(ds) if limit is None else min(limit, len(ds))
     for i in range(n):
-        rgb = read_image(ds.dir / ds.records[i]["file"])
+        rec = ds.records[i]
+        rgb = read_image(ds.dir / rec["file"])
         mask = np.asarray(ds[i]["mask"])
+        prev = read_image(ds.dir / rec["prev"]) if hasattr(segmenter, "predict_pair") else None
         t0 = time.perf_counter()
-        res = segmenter.predict(rgb)
+        res = run_segmenter(segmenter, rgb, rec, prev)
         times.append(time.perf_counter() - t0)
         meter.update(res.cam, mask == 1)
     return meter, times

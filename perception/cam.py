@@ -88,13 +88,16 @@ def generate_cam(model: nn.Module, images: Tensor, scales: Sequence[float] = (1.
         x = images if s == 1.0 else F.interpolate(
             images, size=(round(size[0] * s), round(size[1] * s)), mode="bilinear",
             align_corners=False)
+        n = x.shape[0]
+        if flip:  # one forward pass over image and mirror: half the per-call overhead
+            x = torch.cat([x, x.flip(-1)])
         logits, f4 = model(x)[:2]
         cam = _upsampled(cam_fn, f4, weight, size)
-        probs.append(torch.sigmoid(logits.reshape(-1)))
+        p = torch.sigmoid(logits.reshape(-1))
+        probs.append(p[:n])
         if flip:
-            logits_f, f4_f = model(x.flip(-1))[:2]
-            cam = torch.maximum(cam, _upsampled(cam_fn, f4_f, weight, size).flip(-1))
-            probs.append(torch.sigmoid(logits_f.reshape(-1)))
+            cam = torch.maximum(cam[:n], cam[n:].flip(-1))
+            probs.append(p[n:])
         cam_sum += cam
     cam = normalise_cam(cam_sum)
     prob = torch.stack(probs).mean(0)

@@ -28,6 +28,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from perception.roi import Box, RoiSpec, crop_roi, liquid_roi
 from pourit_gym.dataset_tools import MASK_DIRS, SPLITS, DatasetError, read_image, read_manifest, read_mask
 
 MEAN = (0.485, 0.456, 0.406)
@@ -35,7 +36,7 @@ STD = (0.229, 0.224, 0.225)
 IGNORE_INDEX = 255  # mask value of padded pixels (crop larger than the rescaled image)
 
 __all__ = [
-    "MEAN", "STD", "IGNORE_INDEX", "DatasetError", "Augment", "normalise", "denormalise",
+    "MEAN", "STD", "IGNORE_INDEX", "DatasetError", "Augment", "normalise", "denormalise", "record_roi",
     "LiquidClassificationDataset", "LiquidSegmentationDataset",
 ]
 
@@ -95,6 +96,34 @@ class Augment:
             [geom(m, cv2.INTER_NEAREST, IGNORE_INDEX) for m in masks],
         )
 
+    def jitter_box(
+        self, box: Box, image_shape: tuple[int, int], generator: torch.Generator | None = None
+    ) -> tuple[Box, bool]:
+        """The ROI version of rescale + crop: a box up to ``scale[1]``× larger, shifted at random
+        so that it still holds the original box (and stays inside the image); plus a flip draw."""
+        g = generator
+        lo, hi = self.scale
+        s = lo + (hi - lo) * float(torch.rand((), generator=g))
+        flip = self.flip and bool(torch.rand((), generator=g) < 0.5)
+        h, w = image_shape
+        side = int(min(round(box.side * s), h, w))
+        extra = side - box.side
+
+        def start(a0: int, limit: int) -> int:
+            first, last = max(0, a0 - extra), min(a0, limit - side)
+            return first + int(torch.randint(0, max(last - first, 0) + 1, (), generator=g))
+
+        return Box(start(box.x0, w), start(box.y0, h), side), flip
+
+
+def record_roi(record: dict, spec: RoiSpec, image_shape: tuple[int, int]) -> Box:
+    """The pose-guided ROI of a manifest record (its camera and *estimated* poses)."""
+    try:
+        cam, est = record["camera"], record["pose_estimates"]
+        return liquid_roi(cam["K"], cam["T_world_cam"], est["source"], est["target"], image_shape, spec)
+    except (KeyError, TypeError, ValueError) as e:
+        raise DatasetError(f"record {record.get('file')!r} has no usable camera/pose_estimates for the ROI: {e}") from e
+
 
 def _split_dir(root: str | Path, split: str) -> Path:
     if split not in SPLITS:
@@ -122,11 +151,14 @@ class LiquidClassificationDataset(Dataset):
         augment: Augment | bool = True,
         return_prev: bool = False,
         generator: torch.Generator | None = None,
+        roi: RoiSpec | None = None,
+        roi_size: int = 128,
     ) -> None:
         self.dir = _split_dir(root, split)
         self.records = read_manifest(self.dir)
         self.augment = Augment() if augment is True else (augment or None)
         self.return_prev = return_prev
+        self.roi, self.roi_size = roi, roi_size
         self.generator = generator
         self.labels = np.array([r["label"] for r in self.records], dtype=np.int64)
         for r in self.records:
@@ -147,9 +179,19 @@ class LiquidClassificationDataset(Dataset):
     def __getitem__(self, i: int) -> dict[str, Any]:
         r = self.records[i]
         images = [self._read(r["file"])] + ([self._read(r["prev"])] if self.return_prev else [])
-        if self.augment is not None:
+        box = None
+        if self.roi is not None:
+            box, flip = record_roi(r, self.roi, images[0].shape[:2]), False
+            if self.augment is not None:
+                box, flip = self.augment.jitter_box(box, images[0].shape[:2], self.generator)
+            images = [crop_roi(a, box, self.roi_size) for a in images]
+            if flip:
+                images = [np.ascontiguousarray(a[:, ::-1]) for a in images]
+        elif self.augment is not None:
             images, _ = self.augment(images, [], self.generator)
         item = {"image": normalise(images[0]), "label": torch.tensor(float(r["label"])), "index": i}
+        if box is not None:
+            item["box"] = torch.tensor(box.as_tuple())
         if self.return_prev:
             item["prev"] = normalise(images[1])
         return item
@@ -169,6 +211,8 @@ class LiquidSegmentationDataset(Dataset):
         augment: Augment | bool = False,
         full_supervision: bool = False,
         generator: torch.Generator | None = None,
+        roi: RoiSpec | None = None,
+        roi_size: int = 128,
     ) -> None:
         if split == "train" and not full_supervision:
             raise ValueError(
@@ -180,6 +224,7 @@ class LiquidSegmentationDataset(Dataset):
         self.mask_dir = self.dir / MASK_DIRS[split]
         self.augment = Augment() if augment is True else (augment or None)
         self.generator = generator
+        self.roi, self.roi_size = roi, roi_size
 
     def __len__(self) -> int:
         return len(self.records)
@@ -191,6 +236,23 @@ class LiquidSegmentationDataset(Dataset):
         r = self.records[i]
         img = read_image(self.dir / r["file"])
         mask = read_mask(self.mask_path(i), img.shape[:2]).astype(np.uint8)
+        if self.roi is not None:
+            box, flip = record_roi(r, self.roi, img.shape[:2]), False
+            if self.augment is not None:
+                box, flip = self.augment.jitter_box(box, img.shape[:2], self.generator)
+            crop = crop_roi(img, box, self.roi_size)
+            crop_mask = cv2.resize(mask[box.y0 : box.y0 + box.side, box.x0 : box.x0 + box.side],
+                                   (self.roi_size, self.roi_size), interpolation=cv2.INTER_NEAREST)
+            if flip:
+                crop, crop_mask = crop[:, ::-1], crop_mask[:, ::-1]
+            return {
+                "image": normalise(crop),
+                "mask": torch.from_numpy(mask.astype(np.int64)),  # full frame, for the metric
+                "crop_mask": torch.from_numpy(crop_mask.astype(np.int64)),  # the input's view, for training
+                "box": torch.tensor(box.as_tuple()),
+                "label": torch.tensor(float(r["label"])),
+                "index": i,
+            }
         if self.augment is not None:
             (img,), (mask,) = self.augment([img], [mask], self.generator)
         return {

@@ -111,7 +111,8 @@ def _positive(name: str, value: float, allow_zero: bool = False) -> float:
     """Thresholds must be finite and positive; NaN would silently disable a check."""
     val = float(value)
     if not np.isfinite(val) or val < 0 or (val == 0 and not allow_zero):
-        raise ValueError(f"{name} must be a finite {'non-negative' if allow_zero else 'positive'} number, got {value!r}")
+        kind = "non-negative" if allow_zero else "positive"
+        raise ValueError(f"{name} must be a finite {kind} number, got {value!r}")
     return val
 
 

@@ -4,6 +4,11 @@
 mismatched file is a clear error) and turns one RGB frame into the CAM, the
 liquid mask at σ, and the liquid probability. ``gym.make(..., perception="pourit")``
 uses the shipped checkpoint; ``"cam"`` the plain-CAM baseline's.
+
+Models trained on the pose-guided ROI (``"roi": true`` in their config, see
+:mod:`perception.roi`) need the box: ``predict(rgb, box=...)``, or
+``predict_with_poses(rgb, K, T_world_cam, source, target)``, which the env calls
+with its estimated poses. Their maps come back in full-frame coordinates.
 """
 
 from __future__ import annotations
@@ -18,10 +23,12 @@ import torch
 from perception.cam import generate_cam
 from perception.data import normalise
 from perception.models.classifier import PourItClassifier
+from perception.models.decoder import DenseLiquidNet
 from perception.models.mit import load_checkpoint
+from perception.registry import CHECKPOINTS, SHIPPED  # noqa: F401  (re-exported)
+from perception.roi import Box, RoiSpec, crop_roi, liquid_roi, paste_roi
 
-CHECKPOINTS = Path(__file__).parent / "checkpoints"
-SHIPPED = {"pourit": CHECKPOINTS / "pourit_b0.pt", "cam": CHECKPOINTS / "cam_b0.pt"}
+DENSE_METHODS = ("afa", "supervised")  # models whose map is a decoder's output, not a CAM
 
 
 @dataclass
@@ -48,8 +55,16 @@ class PourItSegmenter:
         if not config_path.is_file():
             raise ValueError(f"checkpoint config {str(config_path)!r} not found (it sits next to the .pt file)")
         cfg = json.loads(config_path.read_text())
-        self.model = PourItClassifier(cfg.get("backbone", "mit_b0"), last_stride=cfg.get("last_stride", 1))
+        self.method = cfg.get("method", "pourit")
+        kw = dict(last_stride=cfg.get("last_stride", 1), third_stride=cfg.get("third_stride", 2))
+        if self.method in DENSE_METHODS:
+            self.model = DenseLiquidNet(cfg.get("backbone", "mit_b0"), **kw)
+        else:
+            self.model = PourItClassifier(cfg.get("backbone", "mit_b0"), pooling=cfg.get("pooling", "max"),
+                                          topk_fraction=cfg.get("topk_fraction", 0.05), **kw)
         load_checkpoint(self.model, path)
+        self.roi = RoiSpec(margin=cfg.get("roi_margin", 0.01)) if cfg.get("roi", False) else None
+        self.input_size = int(cfg.get("image_size", 256))
         self.model.eval()
         self.sigma, self.flip = sigma, flip
         if threads is not None:
@@ -66,11 +81,32 @@ class PourItSegmenter:
             )
         return cls(SHIPPED[name], **kwargs)
 
-    def predict(self, rgb: np.ndarray) -> SegmentationResult:
+    def predict(self, rgb: np.ndarray, box: Box | None = None) -> SegmentationResult:
+        """CAM, mask and liquid probability of one frame; ``box`` is the ROI (required by ROI models)."""
         rgb = np.asarray(rgb)
         if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
             raise ValueError(f"predict expects an (H, W, 3) uint8 RGB image, got {rgb.shape} {rgb.dtype}")
-        with torch.no_grad():
-            cam, prob = generate_cam(self.model, normalise(rgb)[None], flip=self.flip, gate="pred")
+        if self.roi is not None and box is None:
+            raise ValueError(
+                "this model was trained on the pose-guided ROI: pass box=perception.roi.liquid_roi(...) "
+                "or call predict_with_poses(rgb, K, T_world_cam, source, target)"
+            )
+        x = crop_roi(rgb, box, self.input_size) if box is not None else rgb
+        with torch.inference_mode():
+            if self.method in DENSE_METHODS:
+                cam, prob = self.model.score_map(normalise(x)[None], flip=self.flip)
+            else:
+                cam, prob = generate_cam(self.model, normalise(x)[None], flip=self.flip, gate="pred")
         cam = cam[0].numpy().astype(np.float32)
+        if box is not None:
+            cam = paste_roi(cam, box, rgb.shape[:2])
         return SegmentationResult(cam, cam >= self.sigma, float(prob[0]))
+
+    def predict_with_poses(
+        self, rgb: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray, source, target
+    ) -> SegmentationResult:
+        """``predict`` with the ROI built from the estimated container poses (whole frame for non-ROI models)."""
+        box = None
+        if self.roi is not None:
+            box = liquid_roi(K, T_world_cam, source, target, np.asarray(rgb).shape[:2], self.roi)
+        return self.predict(rgb, box)

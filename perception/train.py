@@ -3,11 +3,14 @@
     pourit train --method pourit --data data/pourit_sim --out runs/pourit
     pourit train --method cam    --data data/pourit_sim --out runs/cam      # plain CAM, no contrast
     pourit train --method pourit --no-pos ...                                # Tab. 4 ablations
+    pourit train --method afa    ...     # AFA-style baseline (perception/afa.py)
+    pourit train --method supervised ... # fully supervised upper bound: reads the train masks
 
 One recipe for every method (same config, same budget): AdamW with a 10× faster
 head, linear learning-rate warm-up then poly decay, cls-only warm-up before the
-contrast terms start. Training reads only ``LiquidClassificationDataset``
-(images + labels, never a mask); validation mIoU on a fixed subset of
+contrast terms start (AFA's affinity and segmentation terms start at the same
+iteration). The weakly supervised methods read only ``LiquidClassificationDataset``
+(images + labels, never a mask); only ``supervised`` reads the train masks. Validation mIoU on a fixed subset of
 ``test_seen`` is logged for monitoring, never used for the loss. Deterministic
 given the seed on one machine (fixed thread count, single-process loading,
 seeded generators).
@@ -24,17 +27,31 @@ from typing import Any
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from torch.utils.data import DataLoader, Subset
 
+from perception.afa import (
+    IGNORE,
+    W_AFF,
+    W_SEG,
+    PixelAdaptiveRefinement,
+    affinity_labels,
+    affinity_loss,
+    masked_bce,
+    pseudo_labels,
+    random_walk,
+)
 from perception.cam import cam_from_features, gate_cam, generate_cam, normalise_cam
 from perception.data import Augment, LiquidClassificationDataset, LiquidSegmentationDataset
 from perception.losses import feature_contrast_loss, total_loss
 from perception.metrics import ConfusionMeter
 from perception.models.classifier import BACKBONES, PourItClassifier, classification_loss
+from perception.models.decoder import DenseLiquidNet
+from perception.roi import Box, RoiSpec, paste_roi
 from pourit_gym.scene_config import read_json_file
 
 CONFIG_DIR = Path(__file__).parent / "configs"
-METHODS = ("pourit", "cam")
+METHODS = ("pourit", "cam", "afa", "supervised")
 
 
 @dataclass(frozen=True)
@@ -42,7 +59,12 @@ class TrainConfig:
     method: str = "pourit"
     backbone: str = "mit_b0"
     last_stride: int = 1
-    image_size: int = 256
+    third_stride: int = 2
+    image_size: int = 256  # network input: the whole frame, or the ROI resized to this
+    roi: bool = False  # crop the pose-guided ROI (perception/roi.py) instead of the whole frame
+    roi_margin: float = 0.01
+    pooling: str = "max"  # classifier pooling: "max" (reference) or "topk"
+    topk_fraction: float = 0.05
     batch_size: int = 8
     iterations: int = 1200
     warmup_iterations: int = 600  # cls-only iterations before the contrast terms start (the classifier must work first)
@@ -70,6 +92,10 @@ class TrainConfig:
                 raise ValueError(f"config {name} must be >= 1, got {getattr(self, name)!r}")
         if not 0.0 < self.contrast_eps <= 1.0:
             raise ValueError(f"config contrast_eps must be in (0, 1], got {self.contrast_eps!r}")
+
+    @property
+    def roi_spec(self) -> RoiSpec | None:
+        return RoiSpec(margin=self.roi_margin) if self.roi else None
 
     @property
     def contrast(self) -> tuple[bool, bool]:
@@ -132,18 +158,97 @@ def learning_rate_factor(step: int, cfg: TrainConfig) -> float:
     return (1.0 - step / cfg.iterations) ** cfg.poly_power
 
 
-def evaluate_cams(model: PourItClassifier, dataset, batch_size: int = 8) -> dict:
-    """mIoU (SPEC §3) of prediction-gated CAMs over ``dataset``."""
+def predict_maps(model: torch.nn.Module, images: torch.Tensor, method: str) -> torch.Tensor:
+    """Score maps (B, H, W) in [0, 1] at the input size: the CAM, or the dense head's probability."""
+    if method in ("afa", "supervised"):
+        return model.score_map(images)[0]
+    cam, _ = generate_cam(model, images, gate="pred")
+    return cam
+
+
+def evaluate_cams(model: torch.nn.Module, dataset, batch_size: int = 8, method: str = "pourit") -> dict:
+    """mIoU (SPEC §3) of the method's prediction-gated score maps over ``dataset``, on the full frame."""
     model.eval()
     meter = ConfusionMeter()
     with torch.no_grad():
         for batch in DataLoader(dataset, batch_size=batch_size, shuffle=False):
-            cam, _ = generate_cam(model, batch["image"], gate="pred")
-            for c, m in zip(cam.numpy(), batch["mask"].numpy()):
+            cam = predict_maps(model, batch["image"], method)
+            for c, m, box in zip(cam.numpy(), batch["mask"].numpy(), batch.get("box", [None] * len(cam))):
+                if box is not None:  # a ROI model: its map pasted into the full frame
+                    c = paste_roi(c, Box(*box.tolist()), m.shape)
                 valid = m != 255
                 meter.update(c[valid], m[valid] == 1)
     model.train()
     return meter.report()
+
+
+def soft_dice_loss(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """1 - soft Dice of the liquid class over non-ignored pixels: keeps a thin class from being drowned out."""
+    valid = target != IGNORE
+    p = torch.sigmoid(logits)[valid]
+    t = (target[valid] == 1).to(p.dtype)
+    return 1.0 - (2 * (p * t).sum() + 1.0) / (p.sum() + t.sum() + 1.0)
+
+
+class _Step:
+    """One method's losses for one batch (the rest of the loop is shared)."""
+
+    def __init__(self, cfg: TrainConfig, model: torch.nn.Module) -> None:
+        self.cfg, self.model = cfg, model
+        self.contrast_gen = torch.Generator().manual_seed(cfg.seed + 2)
+        self.par = PixelAdaptiveRefinement() if cfg.method == "afa" else None
+
+    def __call__(self, batch: dict, step: int) -> tuple[torch.Tensor, torch.Tensor, dict]:
+        cfg, model = self.cfg, self.model
+        images, labels = batch["image"], batch["label"]
+        zero = torch.zeros(())
+        parts = {"l_pos": zero, "l_neg": zero, "l_aff": zero, "l_seg": zero}
+        late = step >= cfg.warmup_iterations
+        if cfg.method in ("pourit", "cam"):
+            logits, f4 = model(images)
+            l_cls = classification_loss(logits, labels)
+            use_pos, use_neg = cfg.contrast
+            if (use_pos or use_neg) and late:
+                with torch.no_grad():  # the CAM of this very forward pass, on the F4 grid, label-gated
+                    cam = gate_cam(normalise_cam(cam_from_features(f4.detach(), model.classifier.weight)),
+                                   labels > 0.5)
+                parts["l_pos"], parts["l_neg"] = feature_contrast_loss(f4, cam, cfg.contrast_eps,
+                                                                       generator=self.contrast_gen)
+            loss = total_loss(l_cls, parts["l_pos"], parts["l_neg"], step, cfg.warmup_iterations, use_pos, use_neg)
+            return loss, logits, {"l_cls": l_cls, **parts}
+        size = images.shape[-2:]
+        if cfg.method == "supervised":
+            out = model.forward_dense(images, with_affinity=False)
+            l_cls = classification_loss(out.logits, labels)
+            seg = F.interpolate(out.seg[:, None], size=size, mode="bilinear", align_corners=False)[:, 0]
+            target = batch["crop_mask"] if "crop_mask" in batch else batch["mask"]
+            parts["l_seg"] = masked_bce(seg, target) + soft_dice_loss(seg, target)
+            return l_cls + parts["l_seg"], out.logits, {"l_cls": l_cls, **parts}
+        out = model.forward_dense(images, with_affinity=late)  # afa
+        l_cls = classification_loss(out.logits, labels)
+        loss = l_cls
+        if late:
+            positive = labels > 0.5
+            with torch.no_grad():
+                grid = out.f4.shape[-2:]
+                cam = gate_cam(normalise_cam(cam_from_features(out.f4, model.classifier.weight)), positive)
+                refined = gate_cam(normalise_cam(self.par(images, cam[:, None])[:, 0]), positive)
+                aff_target = affinity_labels(pseudo_labels(refined, labels), grid)
+                walked = gate_cam(normalise_cam(random_walk(cam, out.affinity)), positive)
+                walked = gate_cam(normalise_cam(self.par(images, walked[:, None])[:, 0]), positive)
+                seg_target = pseudo_labels(walked, labels)
+            parts["l_aff"] = affinity_loss(out.affinity, aff_target)
+            seg = F.interpolate(out.seg[:, None], size=size, mode="bilinear", align_corners=False)[:, 0]
+            parts["l_seg"] = masked_bce(seg, seg_target)
+            loss = l_cls + W_AFF * parts["l_aff"] + W_SEG * parts["l_seg"]
+        return loss, out.logits, {"l_cls": l_cls, **parts}
+
+
+def build_model(cfg: TrainConfig) -> torch.nn.Module:
+    kw = dict(last_stride=cfg.last_stride, third_stride=cfg.third_stride)
+    if cfg.method in ("afa", "supervised"):
+        return DenseLiquidNet(cfg.backbone, **kw)
+    return PourItClassifier(cfg.backbone, pooling=cfg.pooling, topk_fraction=cfg.topk_fraction, **kw)
 
 
 def train(cfg: TrainConfig, data: str | Path, out: str | Path, progress: bool = True) -> Path:
@@ -155,10 +260,15 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, progress: bool = 
     torch.set_num_threads(cfg.threads)
     torch.use_deterministic_algorithms(True, warn_only=True)
     gen = torch.Generator().manual_seed(cfg.seed)
-    train_set = LiquidClassificationDataset(
-        data, "train", augment=Augment(crop=cfg.image_size), generator=torch.Generator().manual_seed(cfg.seed + 1)
-    )
-    val_full = LiquidSegmentationDataset(data, "test_seen")
+    train_gen = torch.Generator().manual_seed(cfg.seed + 1)
+    augment, roi = Augment(crop=cfg.image_size), cfg.roi_spec
+    if cfg.method == "supervised":  # the upper bound: the only method that sees train masks
+        train_set = LiquidSegmentationDataset(data, "train", augment=augment, full_supervision=True,
+                                              generator=train_gen, roi=roi, roi_size=cfg.image_size)
+    else:
+        train_set = LiquidClassificationDataset(data, "train", augment=augment, generator=train_gen,
+                                                roi=roi, roi_size=cfg.image_size)
+    val_full = LiquidSegmentationDataset(data, "test_seen", roi=cfg.roi_spec, roi_size=cfg.image_size)
     pick = np.random.default_rng(cfg.seed).choice(len(val_full), min(cfg.eval_images, len(val_full)), replace=False)
     val_set = Subset(val_full, sorted(pick.tolist()))
     if cfg.paired_batches:
@@ -166,12 +276,11 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, progress: bool = 
     else:
         loader = DataLoader(train_set, batch_size=cfg.batch_size, shuffle=True, drop_last=True, generator=gen)
 
-    model = PourItClassifier(cfg.backbone, last_stride=cfg.last_stride)
+    model = build_model(cfg)
     groups = model.param_groups(cfg.lr_backbone, cfg.lr_head, cfg.weight_decay)
     base_lrs = [g["lr"] for g in groups]
     optim = torch.optim.AdamW(groups)
-    use_pos, use_neg = cfg.contrast
-    contrast_gen = torch.Generator().manual_seed(cfg.seed + 2)
+    losses = _Step(cfg, model)
     (out / "config.json").write_text(json.dumps(dataclasses.asdict(cfg), indent=2))
     log = (out / "log.jsonl").open("w")
     bar = None
@@ -187,16 +296,8 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, progress: bool = 
                 break
             for g, lr in zip(optim.param_groups, base_lrs):
                 g["lr"] = lr * learning_rate_factor(step, cfg)
-            images, labels = batch["image"], batch["label"]
-            logits, f4 = model(images)
-            l_cls = classification_loss(logits, labels)
-            l_pos = l_neg = torch.zeros(())
-            if (use_pos or use_neg) and step >= cfg.warmup_iterations:
-                with torch.no_grad():  # the CAM of this very forward pass, on the F4 grid, label-gated
-                    cam = cam_from_features(f4.detach(), model.classifier.weight)
-                    cam = gate_cam(normalise_cam(cam), labels > 0.5)
-                l_pos, l_neg = feature_contrast_loss(f4, cam, cfg.contrast_eps, generator=contrast_gen)
-            loss = total_loss(l_cls, l_pos, l_neg, step, cfg.warmup_iterations, use_pos, use_neg)
+            labels = batch["label"]
+            loss, logits, parts = losses(batch, step)
             optim.zero_grad(set_to_none=True)
             loss.backward()
             optim.step()
@@ -204,16 +305,14 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, progress: bool = 
             rec = {
                 "step": step,
                 "loss": float(loss.detach()),
-                "l_cls": float(l_cls.detach()),
-                "l_pos": float(l_pos.detach()),
-                "l_neg": float(l_neg.detach()),
+                **{k: float(v.detach()) for k, v in parts.items()},
                 "acc": acc,
                 "lr_head": optim.param_groups[1]["lr"],
                 "elapsed_s": time.perf_counter() - t0,
             }
             step += 1
             if step % cfg.eval_every == 0 or step == cfg.iterations:
-                rec["val_mIoU"] = evaluate_cams(model, val_set)["mIoU"]
+                rec["val_mIoU"] = evaluate_cams(model, val_set, method=cfg.method)["mIoU"]
                 torch.save(model.state_dict(), out / "model.pt")
             log.write(json.dumps(rec) + "\n")
             log.flush()

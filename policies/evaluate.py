@@ -8,6 +8,8 @@ are identical whatever the number of workers.
 from __future__ import annotations
 
 import math
+import os
+import sys
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
@@ -70,9 +72,11 @@ def run_episode(env: gym.Env, policy: Policy, seed: int) -> EpisodeResult:
     )
 
 
-def _run_chunk(args: tuple[str, str, Any, dict, list[int]]) -> list[EpisodeResult]:
-    env_id, policy_name, perception, env_kwargs, seeds = args
+def _run_chunk(args: tuple[str, str, Any, dict, list[int], int]) -> list[EpisodeResult]:
+    env_id, policy_name, perception, env_kwargs, seeds, threads = args
     env = gym.make(env_id, perception=perception, **env_kwargs)
+    if "torch" in sys.modules:  # a learned perception: share the cores between the workers, don't oversubscribe
+        sys.modules["torch"].set_num_threads(threads)
     policy = make_policy(policy_name)
     try:
         return [run_episode(env, policy, s) for s in seeds]
@@ -122,7 +126,9 @@ def evaluate(
     chunks = [seeds[i::workers] for i in range(workers) if seeds[i::workers]]
     results = []
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        for chunk in pool.map(_run_chunk, [(env_id, policy, perception, env_kwargs, c) for c in chunks]):
+        threads = max(1, (os.cpu_count() or 1) // workers)
+        jobs = [(env_id, policy, perception, env_kwargs, c, threads) for c in chunks]
+        for chunk in pool.map(_run_chunk, jobs):
             results.extend(chunk)
             if progress:
                 progress(len(chunk))

@@ -20,11 +20,9 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 SCENES = {"static": "PourIt/PourStatic-v0", "linear": "PourIt/PourLinear-v0", "random": "PourIt/PourRandom-v0"}
 SCENE_LABELS = {"static": "Static", "linear": "Dym.(L)", "random": "Dym.(R)"}
-BENCH_METHODS = (("pose_only", "none", "Pose only (SAR-Net style)"), ("servo", "oracle", "Visual servo, oracle mask"))
+BENCH_METHODS = ("pose_only", "afa", "pourit", "oracle")  # rows of `pourit bench` (those whose model ships)
 
 
 class UserError(Exception):
@@ -51,33 +49,27 @@ def _format_rate(s: dict) -> str:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from policies.evaluate import evaluate, summarise
+    """The main job: a short run of ``benchmarks/pouring_success.py`` (the paper's Tab. 3)."""
+    from benchmarks.pouring_success import METHODS, markdown, run_table
+    from perception.registry import SHIPPED  # no torch in the parent before the workers fork
 
-    kwargs = _env_kwargs(args)
+    methods = args.methods or [m for m in BENCH_METHODS if METHODS[m].perception not in SHIPPED
+                               or SHIPPED[METHODS[m].perception].is_file()]
+    for m in methods:
+        _check_choice("--methods", m, METHODS)
     scenes = list(SCENES)
-    total = len(BENCH_METHODS) * len(scenes) * args.episodes
-    table: dict[str, dict[str, dict]] = {}
     t0 = time.perf_counter()
-    with _progress(total, "bench") as bar:
-        for policy, perception, label in BENCH_METHODS:
-            table[label] = {}
-            for scene in scenes:
-                res = evaluate(
-                    SCENES[scene], policy, args.episodes, seed=args.seed, perception=perception,
-                    workers=args.workers, env_kwargs=kwargs, progress=bar.update,
-                )
-                table[label][scene] = summarise(res)
+    with _progress(len(methods) * len(scenes) * args.episodes, "bench") as bar:
+        table, records = run_table(methods, scenes, args.episodes, args.seed, args.workers,
+                                   env_kwargs=_env_kwargs(args), progress=bar.update)
     elapsed = time.perf_counter() - t0
-    print(f"\nPouring success rate, % [95% Wilson interval], {args.episodes} episodes per cell, seeds {args.seed}..")
-    print("| method | " + " | ".join(SCENE_LABELS[s] for s in scenes) + " | mean spill % |")
-    print("|---|" + "---:|" * len(scenes) + "---:|")
-    for label, row in table.items():
-        spill = np.mean([row[s]["mean_spilled"] for s in scenes]) * 100
-        print(f"| {label} | " + " | ".join(_format_rate(row[s]) for s in scenes) + f" | {spill:.1f} |")
-    print(f"\n{elapsed:.0f} s on {platform.machine()} with {args.workers} worker(s)")
+    print("\n" + markdown(table, scenes, args.episodes, args.seed))
+    print(f"\n{elapsed:.0f} s on {platform.machine()} with {args.workers} worker(s); "
+          "the full table: python -m benchmarks.pouring_success --episodes 30")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"episodes": args.episodes, "seed": args.seed, "table": table}, indent=2))
+        args.json.write_text(json.dumps({"episodes": args.episodes, "seed": args.seed, "elapsed_s": elapsed,
+                                         "table": table, "episodes_detail": records}, indent=2))
     return 0
 
 
@@ -117,9 +109,12 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from policies.evaluate import POLICIES
 
     from .demo import record_demo
+    from .env import PERCEPTION_NAMES
 
     _check_choice("--policy", args.policy, POLICIES)
-    path = record_demo(SCENES[args.scene], args.video, seed=args.seed, policy=args.policy, env_kwargs=_env_kwargs(args))
+    _check_choice("--perception", args.perception, PERCEPTION_NAMES)
+    path = record_demo(SCENES[args.scene], args.video, seed=args.seed, policy=args.policy,
+                       perception=args.perception, env_kwargs=_env_kwargs(args))
     print(f"wrote {path}")
     return 0
 
@@ -199,13 +194,15 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("bench", help="short benchmark: policies x scenes, success table", formatter_class=fmt)
     common(p, 5)
     p.add_argument("--workers", type=int, default=2, help="worker processes")
+    p.add_argument("--methods", nargs="+", default=None,
+                   help="rows (default: pose_only, afa, pourit, oracle — those whose checkpoint ships)")
     p.add_argument("--json", type=Path, default=None, help="also write the table as JSON")
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("evaluate", help="evaluate one policy in one scene", formatter_class=fmt)
     common(p, 10)
     p.add_argument("--policy", default="servo", help="pose_only or servo")
-    p.add_argument("--perception", default="oracle", help="oracle or none")
+    p.add_argument("--perception", default="oracle", help="oracle, pourit, cam, afa, supervised, flow or none")
     p.add_argument("--scene", default="static", choices=sorted(SCENES), help="target motion")
     p.add_argument("--workers", type=int, default=2, help="worker processes")
     p.add_argument("--out", type=Path, default=None, help="per-episode results as JSON lines")
@@ -215,6 +212,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--video", type=Path, default=Path("pour.mp4"), help="output .mp4 (or .png for a contact strip)")
     p.add_argument("--scene", default="static", choices=sorted(SCENES), help="target motion")
     p.add_argument("--policy", default="servo", help="pose_only or servo")
+    p.add_argument("--perception", default="pourit", help="oracle, pourit, cam, afa, supervised, flow or none")
     p.add_argument("--seed", type=int, default=0, help="episode seed")
     p.add_argument("--scene-file", type=Path, default=None, help="JSON scene file with your own assets")
     p.set_defaults(func=cmd_demo)

@@ -1,6 +1,7 @@
-"""Record one episode as a video: the camera frame, the liquid mask outline, and the
-3D stream lifted from it projected back into the image (green) next to the true
-particles (red), with the perceived and true distances printed."""
+"""Record one episode as a video: the camera frame with the perception's score map
+(the CAM, for PourIt!) overlaid as a heat map, the outline of the mask the env used
+(cyan), and the 3D stream lifted from that mask projected back into the image
+(green) next to the true particles (red), with the perceived and true distances."""
 
 from __future__ import annotations
 
@@ -17,9 +18,16 @@ def annotate(env, obs: dict, info: dict) -> np.ndarray:
     u = env.unwrapped
     frame = u.render_frame()
     img = frame.rgb.copy()
-    cnts, _ = cv2.findContours(frame.liquid_mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    cv2.drawContours(img, cnts, -1, (255, 255, 0), 1)
-    stream = lift_stream(frame.liquid_mask, u.camera, u._estimates["source"])
+    seen = u.last_perception
+    mask = seen.mask if seen is not None else frame.liquid_mask
+    score = getattr(seen.prediction, "cam", None) if seen is not None else None
+    if score is not None and np.any(score > 0):
+        heat = cv2.applyColorMap((np.clip(score, 0, 1) * 255).astype(np.uint8), cv2.COLORMAP_JET)[..., ::-1]
+        alpha = (0.6 * np.clip(score, 0, 1))[..., None]
+        img = (img * (1 - alpha) + heat * alpha).astype(np.uint8)
+    cnts, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    cv2.drawContours(img, cnts, -1, (0, 255, 255), 1)
+    stream = lift_stream(mask, u.camera, u._estimates["source"])
     for pts, colour in ((u.liquid.flying_positions(), (255, 60, 60)), (stream, (60, 255, 60))):
         if len(pts):
             uv, z = u.camera.project(pts)
@@ -37,11 +45,17 @@ def annotate(env, obs: dict, info: dict) -> np.ndarray:
     return big
 
 
-def record_demo(env_id: str, path: Path, seed: int = 0, policy: str = "servo", env_kwargs: dict | None = None) -> Path:
+def record_demo(
+    env_id: str, path: Path, seed: int = 0, policy: str = "servo", perception: str = "pourit",
+    env_kwargs: dict | None = None,
+) -> Path:
     from policies.evaluate import make_policy
 
+    path = Path(path)
+    if path.suffix.lower() not in (".mp4", ".png"):
+        raise ValueError(f"--video must end in .mp4 or .png, got {str(path)!r}")
     pol = make_policy(policy)
-    env = gym.make(env_id, perception="oracle", **(env_kwargs or {}))
+    env = gym.make(env_id, perception=perception, **(env_kwargs or {}))
     obs, info = env.reset(seed=seed)
     pol.reset()
     frames = [annotate(env, obs, info)]
@@ -51,14 +65,11 @@ def record_demo(env_id: str, path: Path, seed: int = 0, policy: str = "servo", e
         if term or trunc:
             break
     env.close()
-    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     if path.suffix.lower() == ".png":
         pick = np.linspace(0, len(frames) - 1, 6).astype(int)
         cv2.imwrite(str(path), np.concatenate([frames[i] for i in pick], axis=1)[..., ::-1])
         return path
-    if path.suffix.lower() != ".mp4":
-        raise ValueError(f"--video must end in .mp4 or .png, got {str(path)!r}")
     h, w = frames[0].shape[:2]
     writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 10, (w, h))
     if not writer.isOpened():

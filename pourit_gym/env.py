@@ -10,6 +10,7 @@ import numpy as np
 from gymnasium import spaces
 
 from perception.geometry import liquid_to_target_distance
+from perception.registry import PERCEPTIONS, make_perception
 
 from . import task
 from .backdrop import NEUTRAL, apply_textures, plane_texture
@@ -34,7 +35,16 @@ WORKSPACE_HIGH = np.array([0.8, 0.45, 0.6])
 N_DISTRACTORS = 4
 FAUCET_HEIGHT = 0.3
 PARKED = np.array([0.0, 0.0, -5.0])
-PERCEPTION_NAMES = ("oracle", "none", "pourit", "cam")  # the last two load shipped checkpoints
+PERCEPTION_NAMES = ("oracle", "none") + tuple(PERCEPTIONS)  # the rest are built by perception.registry
+
+
+@dataclass
+class Perceived:
+    """What the perception saw at the last step: the mask it used and the segmenter's raw output (None
+    for the oracle) — for visualisation (``pourit demo``) and debugging, never read by the env itself."""
+
+    mask: np.ndarray
+    prediction: Any
 
 
 @dataclass
@@ -126,7 +136,9 @@ class PourEnv(gym.Env):
       a :class:`~pourit_gym.scene_config.SceneConfig`.
     * ``perception``: ``"oracle"`` (ground-truth mask), ``"none"``, ``"pourit"`` /
       ``"cam"`` (the shipped PourIt! / plain-CAM checkpoints), or an object with
-      ``predict(rgb)`` returning a mask (or something with ``.mask``).
+      ``predict(rgb)`` returning a mask (or something with ``.mask``). An object that
+      also has ``predict_with_poses(rgb, K, T_world_cam, source, target)`` gets the
+      camera and the estimated container poses with every frame, and that is called instead.
     * ``render_mode``: ``None`` or ``"rgb_array"``.
     * ``pose_noise``: a :class:`~pourit_gym.pose_stub.PoseNoise`.
     * ``n_units``: number of liquid particles (units of volume); ``control_hz``,
@@ -159,10 +171,8 @@ class PourEnv(gym.Env):
                     f"unknown perception {perception!r}; expected one of {PERCEPTION_NAMES} "
                     "or an object with a predict(rgb) method"
                 )
-            if perception in ("pourit", "cam"):
-                from perception.segmenter import PourItSegmenter  # torch only when a learned model is asked for
-
-                perception = PourItSegmenter.shipped(perception)
+            if perception in PERCEPTIONS:
+                perception = make_perception(perception)  # torch only when a learned model is asked for
         elif not callable(getattr(perception, "predict", None)):
             raise ValueError(f"perception object {perception!r} has no predict(rgb) method")
         if not (isinstance(n_units, int) and 50 <= n_units <= 20000):
@@ -239,6 +249,8 @@ class PourEnv(gym.Env):
           and a faucet over the target runs (``True``) or not (``False``).
         """
         super().reset(seed=seed)
+        if callable(getattr(self.perception, "reset", None)):
+            self.perception.reset()  # stateful perception (e.g. optical flow's previous frame)
         options = dict(options or {})
         unknown = set(options) - {"liquid_ml", "tap"}
         if unknown:
@@ -448,12 +460,22 @@ class PourEnv(gym.Env):
 
     def _perceive(self) -> None:
         frame = self.render_frame()
+        pred = None
         if isinstance(self.perception, str):  # "oracle"
             mask = frame.liquid_mask
         else:
-            mask = mask_from_prediction(self.perception.predict(frame.rgb), frame.liquid_mask.shape)
+            with_poses = getattr(self.perception, "predict_with_poses", None)
+            if with_poses is not None:  # models that use the estimated poses (e.g. to crop their ROI)
+                est = self._estimates
+                pred = with_poses(frame.rgb, self.camera.K, self.camera.T_world_cam, est["source"], est["target"])
+            else:
+                pred = self.perception.predict(frame.rgb)
+            mask = mask_from_prediction(pred, frame.liquid_mask.shape)
         offset, valid, _ = perceived_distance(mask, self.camera, self._estimates["source"], self._estimates["target"])
         self._distance = (offset, valid)
+        self.last_perception = Perceived(mask, pred)
+
+    last_perception: Perceived | None = None
 
     def true_distance(self) -> PlanarOffset:
         """Ground-truth offset from the true particles and the true mouth (NaN without a stream)."""

@@ -8,8 +8,8 @@ import pytest
 from perception.geometry import (
     camera_to_world,
     intersect_rays_plane,
-    liquid_to_target_distance,
     lift_mask,
+    liquid_to_target_distance,
     pixel_rays,
     stream_plane,
 )

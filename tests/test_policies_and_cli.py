@@ -94,7 +94,7 @@ def test_evaluate_writes_json_lines(tmp_path):
 def test_bench_prints_the_table(capsys, tmp_path):
     assert main(["bench", "--episodes", "2", "--workers", "2", "--json", str(tmp_path / "b.json")]) == 0
     out = capsys.readouterr().out
-    assert "Dym.(R)" in out and "Pose only" in out
+    assert "Dym.(R)" in out and "Pose only" in out and "PourIt! feedback" in out
     assert json.loads((tmp_path / "b.json").read_text())["episodes"] == 2
 
 

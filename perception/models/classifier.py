@@ -10,6 +10,7 @@ from torch import Tensor, nn
 from perception.models.mit import MixVisionTransformer, mit_b0, mit_b1
 
 BACKBONES: dict[str, Callable[..., MixVisionTransformer]] = {"mit_b0": mit_b0, "mit_b1": mit_b1}
+POOLINGS = ("max", "topk")
 
 
 class PourItClassifier(nn.Module):
@@ -17,13 +18,22 @@ class PourItClassifier(nn.Module):
 
     Max pooling (as in the reference code) lets a thin stream, a few percent of the
     image, decide the label; average pooling would dilute it. No bias, so that the CAM
-    ``ReLU(w * F4)`` is exactly the pre-pool score map of the logit.
+    ``ReLU(w * F4)`` is the score map behind the logit. ``pooling="topk"`` instead
+    averages the ``topk_fraction`` highest scores of that map: still dominated by the
+    stream, but the gradient reaches k positions per image instead of one per channel,
+    which matters when training from scratch.
     """
 
-    def __init__(self, backbone: str = "mit_b0", last_stride: int = 1, **backbone_kwargs) -> None:
+    def __init__(self, backbone: str = "mit_b0", last_stride: int = 1, pooling: str = "max",
+                 topk_fraction: float = 0.05, **backbone_kwargs) -> None:
         super().__init__()
         if backbone not in BACKBONES:
             raise ValueError(f"unknown backbone {backbone!r}; choose one of {sorted(BACKBONES)}")
+        if pooling not in POOLINGS:
+            raise ValueError(f"unknown pooling {pooling!r}; expected one of {POOLINGS}")
+        if not 0.0 < topk_fraction <= 1.0:
+            raise ValueError(f"topk_fraction must be in (0, 1], got {topk_fraction!r}")
+        self.pooling, self.topk_fraction = pooling, topk_fraction
         self.backbone_name = backbone
         self.encoder = BACKBONES[backbone](last_stride=last_stride, **backbone_kwargs)
         self.classifier = nn.Conv2d(self.encoder.embed_dims[-1], 1, 1, bias=False)
@@ -33,7 +43,12 @@ class PourItClassifier(nn.Module):
         """Return logits (B, 1) and F4 (B, C, H/16, W/16) [and all four stage maps]."""
         feats = self.encoder.forward_features(x)
         f4 = feats[-1]
-        logits = self.classifier(F.adaptive_max_pool2d(f4, 1)).flatten(1)
+        if self.pooling == "max":
+            logits = self.classifier(F.adaptive_max_pool2d(f4, 1)).flatten(1)
+        else:  # top-k: the mean of the k highest scores of the (pre-pool) score map
+            scores = self.classifier(f4).flatten(1)
+            k = max(1, round(self.topk_fraction * scores.shape[1]))
+            logits = scores.topk(k, dim=1).values.mean(dim=1, keepdim=True)
         return (logits, f4, feats) if return_all else (logits, f4)
 
     def param_groups(self, lr_backbone: float = 6e-5, lr_head: float = 6e-4,

@@ -160,6 +160,8 @@ class MixVisionTransformer(nn.Module):
 
     ``last_stride=1`` keeps stage 4 at 1/16 like the PourIt!/AFA code: the CAM then has
     twice the resolution of the standard 1/32 map, which matters for thin liquid streams.
+    ``third_stride=1`` also keeps stage 3 at the resolution of stage 2 (F4 at 1/8): the
+    same parameters, 4x the stage-3/4 tokens, for streams only a few pixels wide.
     """
 
     def __init__(self, embed_dims: Sequence[int] = (64, 128, 320, 512),
@@ -169,17 +171,19 @@ class MixVisionTransformer(nn.Module):
                  mlp_ratios: Sequence[float] | float = 4,
                  in_chans: int = 3, qkv_bias: bool = True, drop_rate: float = 0.0,
                  attn_drop_rate: float = 0.0, drop_path_rate: float = 0.0,
-                 last_stride: int = 2) -> None:
+                 last_stride: int = 2, third_stride: int = 2) -> None:
         super().__init__()
         if last_stride not in (1, 2):
             raise ValueError(f"last_stride must be 1 or 2, got {last_stride!r}")
+        if third_stride not in (1, 2):
+            raise ValueError(f"third_stride must be 1 or 2, got {third_stride!r}")
         embed_dims = _per_stage("embed_dims", embed_dims, 4)
         num_heads = _per_stage("num_heads", num_heads, 4)
         depths = _per_stage("depths", depths, 4)
         sr_ratios = _per_stage("sr_ratios", sr_ratios, 4)
         mlp_ratios = _per_stage("mlp_ratios", mlp_ratios, 4)
         self.embed_dims = embed_dims
-        self.strides = (4, 2, 2, last_stride)
+        self.strides = (4, 2, third_stride, last_stride)
         dpr = torch.linspace(0, drop_path_rate, sum(depths)).tolist()  # deeper -> more drop
 
         self.patch_embeds = nn.ModuleList()

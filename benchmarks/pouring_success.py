@@ -1,0 +1,144 @@
+"""Closed-loop pouring success: the paper's Tab. 3 in simulation.
+
+    python -m benchmarks.pouring_success --episodes 30 --workers 2 --json results/pouring_success.json
+
+Rows are methods — the open-loop pose-only pourer and the visual servo fed by
+each perception (AFA-style, PourIt!, the oracle's ground-truth mask; plain CAM
+and optical flow on request) — and columns the three target motions (Static,
+Dym.(L), Dym.(R)). Each cell runs the same seeded episodes (seeds S..S+N-1: the
+same containers, liquids and target paths for every method), and reports the
+success rate with its 95 % Wilson interval; the table also gives the mean
+spilled fraction and the poured amount. Success is the env's contract
+(``pourit_gym.task.is_success``: ≥ 90 % of the requested amount in the target
+and ≤ 3 % of the liquid spilled). Writes the table as JSON and Markdown and
+every episode as JSON lines (``--episodes-out``). The paper's real-robot
+figures (15 attempts per cell) are printed for reference.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from policies.evaluate import evaluate, summarise, to_records
+
+SCENES = {"static": "PourIt/PourStatic-v0", "linear": "PourIt/PourLinear-v0", "random": "PourIt/PourRandom-v0"}
+SCENE_LABELS = {"static": "Static", "linear": "Dym.(L)", "random": "Dym.(R)"}
+
+
+@dataclass(frozen=True)
+class Method:
+    policy: str
+    perception: str
+    label: str
+    paper: tuple[float, float, float] | None = None  # the paper's Tab. 3, % (Static, Dym.(L), Dym.(R))
+
+
+METHODS: dict[str, Method] = {
+    "pose_only": Method("pose_only", "none", "Pose only (SAR-Net style)", (66.7, 53.3, 40.0)),
+    "afa": Method("servo", "afa", "AFA-style feedback", (60.0, 46.7, 33.3)),
+    "pourit": Method("servo", "pourit", "PourIt! feedback", (93.3, 73.3, 60.0)),
+    "oracle": Method("servo", "oracle", "Oracle-mask feedback"),
+    "cam": Method("servo", "cam", "Plain-CAM feedback"),
+    "flow": Method("servo", "flow", "Optical-flow feedback"),
+}
+DEFAULT_METHODS = ("pose_only", "afa", "pourit", "oracle")
+
+
+def run_table(
+    methods: list[str],
+    scenes: list[str],
+    episodes: int,
+    seed: int = 0,
+    workers: int = 2,
+    env_kwargs: dict | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> tuple[dict, list[dict]]:
+    """Summaries ``{method: {scene: summary}}`` and every episode's record (with method and scene)."""
+    for m in methods:
+        if m not in METHODS:
+            raise ValueError(f"unknown method {m!r}; expected one of {sorted(METHODS)}")
+    for s in scenes:
+        if s not in SCENES:
+            raise ValueError(f"unknown scene {s!r}; expected one of {sorted(SCENES)}")
+    table: dict[str, dict] = {}
+    records: list[dict] = []
+    for m in methods:
+        spec = METHODS[m]
+        table[m] = {}
+        for s in scenes:
+            res = evaluate(SCENES[s], spec.policy, episodes, seed=seed, perception=spec.perception,
+                           workers=workers, env_kwargs=env_kwargs, progress=progress)
+            table[m][s] = summarise(res)
+            records += [{"method": m, "scene": s, **r} for r in to_records(res)]
+    return table, records
+
+
+def _rate(s: dict) -> str:
+    return f"{100 * s['success_rate']:.1f} [{100 * s['ci_low']:.0f}–{100 * s['ci_high']:.0f}]"
+
+
+def markdown(table: dict, scenes: list[str], episodes: int, seed: int, paper: bool = True) -> str:
+    head = [SCENE_LABELS[s] for s in scenes]
+    lines = [
+        f"Pouring success rate, % [95 % Wilson interval], {episodes} episodes per cell (seeds {seed}–"
+        f"{seed + episodes - 1})",
+        "",
+        "| method | " + " | ".join(head) + " | mean spill % | mean in target % |",
+        "|---|" + "---:|" * len(scenes) + "---:|---:|",
+    ]
+    for m, row in table.items():
+        spill = 100 * np.mean([row[s]["mean_spilled"] for s in scenes])
+        poured = 100 * np.mean([row[s]["mean_in_target"] for s in scenes])
+        lines.append(f"| {METHODS[m].label} | " + " | ".join(_rate(row[s]) for s in scenes)
+                     + f" | {spill:.1f} | {poured:.1f} |")
+    if paper and set(scenes) == set(SCENES):
+        lines += ["", "Paper (real robot, 15 attempts per cell): "
+                  + "; ".join(f"{METHODS[m].label} " + " / ".join(f"{v:.1f}" for v in METHODS[m].paper)
+                              for m in table if METHODS[m].paper)]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--episodes", type=int, default=30, help="episodes per cell")
+    parser.add_argument("--seed", type=int, default=0, help="first episode seed")
+    parser.add_argument("--methods", nargs="+", default=list(DEFAULT_METHODS), help=f"rows ({sorted(METHODS)})")
+    parser.add_argument("--scenes", nargs="+", default=list(SCENES), help="columns (static, linear, random)")
+    parser.add_argument("--workers", type=int, default=2, help="worker processes (one simulator each)")
+    parser.add_argument("--json", type=Path, default=None, help="write the table as JSON (and .md beside it)")
+    parser.add_argument("--episodes-out", type=Path, default=None, help="every episode as JSON lines")
+    args = parser.parse_args(argv)
+    from tqdm import tqdm
+
+    t0 = time.perf_counter()
+    total = len(args.methods) * len(args.scenes) * args.episodes
+    with tqdm(total=total, desc="pouring", unit="ep", dynamic_ncols=True) as bar:
+        table, records = run_table(args.methods, args.scenes, args.episodes, args.seed, args.workers,
+                                   progress=bar.update)
+    elapsed = time.perf_counter() - t0
+    md = markdown(table, args.scenes, args.episodes, args.seed)
+    md += f"\n\n{elapsed / 60:.1f} min on {platform.machine()} ({platform.processor() or platform.platform()}), " \
+          f"{args.workers} worker(s)"
+    print(md)
+    out = {"episodes": args.episodes, "seed": args.seed, "elapsed_s": elapsed, "workers": args.workers,
+           "machine": platform.platform(), "table": table}
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(out, indent=2))
+        args.json.with_suffix(".md").write_text(md + "\n")
+    if args.episodes_out:
+        args.episodes_out.parent.mkdir(parents=True, exist_ok=True)
+        args.episodes_out.write_text("".join(json.dumps(r) + "\n" for r in records))
+    return out
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,110 @@
+"""A light SegFormer-style decoder and the two dense models built on it.
+
+* :class:`LightDecoder` — every stage map projected to ``embed_dim`` channels by a
+  1×1 conv, upsampled to the stage-1 grid (1/4), concatenated, fused by a 1×1 conv,
+  one liquid logit per pixel. The SegFormer "all-MLP" head, narrowed for a CPU.
+* :class:`DenseLiquidNet` — MiT + classifier (GMP, bias-free 1×1 conv, as
+  :class:`~perception.models.classifier.PourItClassifier`) + decoder + an affinity
+  projection of the last blocks' self-attention: the AFA-style model. The fully
+  supervised upper bound uses the same class (its classifier and affinity head are
+  trained too, but only the decoder's map is used).
+
+``forward`` returns ``(logits, F4)`` like the classifier, so the shared CAM pipeline
+(:func:`perception.cam.generate_cam`) works on these models unchanged;
+``forward_dense`` returns everything.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from perception.models.classifier import BACKBONES
+
+
+class LightDecoder(nn.Module):
+    def __init__(self, in_channels: tuple[int, ...], embed_dim: int = 64, dropout: float = 0.1) -> None:
+        super().__init__()
+        self.proj = nn.ModuleList(nn.Conv2d(c, embed_dim, 1) for c in in_channels)
+        self.fuse = nn.Sequential(
+            nn.Conv2d(embed_dim * len(in_channels), embed_dim, 1, bias=False),
+            nn.BatchNorm2d(embed_dim),
+            nn.ReLU(inplace=True),
+        )
+        self.dropout = nn.Dropout2d(dropout)
+        self.head = nn.Conv2d(embed_dim, 1, 1)
+
+    def forward(self, feats: list[Tensor]) -> Tensor:
+        size = feats[0].shape[-2:]
+        ups = [
+            F.interpolate(p(f), size=size, mode="bilinear", align_corners=False) if f.shape[-2:] != size else p(f)
+            for p, f in zip(self.proj, feats)
+        ]
+        return self.head(self.dropout(self.fuse(torch.cat(ups, dim=1))))[:, 0]  # (B, H/4, W/4)
+
+
+@dataclass
+class DenseOutput:
+    logits: Tensor  # (B, 1) image-level liquid logit
+    f4: Tensor  # (B, C, h, w) stage-4 map
+    seg: Tensor  # (B, H/4, W/4) per-pixel liquid logit
+    affinity: Tensor  # (B, N, N) in (0, 1), N = h*w: learned affinity between F4 positions
+
+
+class DenseLiquidNet(nn.Module):
+    def __init__(
+        self, backbone: str = "mit_b0", last_stride: int = 1, third_stride: int = 2, embed_dim: int = 64,
+        attn_blocks: int = 2,
+    ) -> None:
+        super().__init__()
+        if backbone not in BACKBONES:
+            raise ValueError(f"unknown backbone {backbone!r}; choose one of {sorted(BACKBONES)}")
+        self.backbone_name = backbone
+        self.encoder = BACKBONES[backbone](last_stride=last_stride, third_stride=third_stride)
+        dims = self.encoder.embed_dims
+        self.classifier = nn.Conv2d(dims[-1], 1, 1, bias=False)
+        self.decoder = LightDecoder(tuple(dims), embed_dim)
+        heads = self.encoder.stages[-1][0].attn.num_heads
+        self.attn_blocks = attn_blocks
+        self.attn_proj = nn.Conv2d(heads * attn_blocks, 1, 1)
+
+    def forward(self, x: Tensor) -> tuple[Tensor, Tensor]:
+        feats = self.encoder.forward_features(x)
+        f4 = feats[-1]
+        return self.classifier(F.adaptive_max_pool2d(f4, 1)).flatten(1), f4
+
+    def forward_dense(self, x: Tensor, with_affinity: bool = True) -> DenseOutput:
+        if with_affinity:
+            feats, attns = self.encoder.forward_features(x, return_attn=True)
+            a = torch.cat(attns[-self.attn_blocks :], dim=1)  # (B, heads * blocks, N, N): stage 4 has sr = 1
+            affinity = torch.sigmoid(self.attn_proj(a + a.transpose(-1, -2)))[:, 0]
+        else:
+            feats, affinity = self.encoder.forward_features(x), torch.zeros(())
+        f4 = feats[-1]
+        logits = self.classifier(F.adaptive_max_pool2d(f4, 1)).flatten(1)
+        return DenseOutput(logits, f4, self.decoder(feats), affinity)
+
+    @torch.no_grad()
+    def score_map(self, images: Tensor, flip: bool = True) -> tuple[Tensor, Tensor]:
+        """Liquid probability map (B, H, W) from the decoder, flip-averaged, zero where the classifier says
+        "no liquid" (half the frames of a pour have none: an ungated head would paint its noise on them);
+        and the classifier's liquid probability (B,)."""
+        n, size = images.shape[0], images.shape[-2:]
+        x = torch.cat([images, images.flip(-1)]) if flip else images
+        out = self.forward_dense(x, with_affinity=False)
+        prob = torch.sigmoid(F.interpolate(out.seg[:, None], size=size, mode="bilinear", align_corners=False)[:, 0])
+        cls = torch.sigmoid(out.logits.reshape(-1))
+        if flip:
+            prob, cls = (prob[:n] + prob[n:].flip(-1)) / 2, (cls[:n] + cls[n:]) / 2
+        return prob * (cls > 0.5).to(prob.dtype)[:, None, None], cls
+
+    def param_groups(self, lr_backbone: float, lr_head: float, weight_decay: float = 0.01) -> list[dict]:
+        heads = list(self.classifier.parameters()) + list(self.decoder.parameters()) + list(self.attn_proj.parameters())
+        return [
+            {"params": list(self.encoder.parameters()), "lr": lr_backbone, "weight_decay": weight_decay,
+             "name": "backbone"},
+            {"params": heads, "lr": lr_head, "weight_decay": weight_decay, "name": "head"},
+        ]

@@ -1,0 +1,47 @@
+"""The Tab. 3 benchmark, the demo's overlay and the PPO example, on tiny budgets."""
+
+import json
+
+import pytest
+
+from benchmarks import pouring_success
+from benchmarks.pouring_success import METHODS, markdown, run_table
+
+
+def test_table_has_every_cell_and_the_markdown_layout():
+    table, records = run_table(["pose_only", "oracle"], ["static"], episodes=1, seed=3, workers=1)
+    assert set(table) == {"pose_only", "oracle"} and set(table["oracle"]) == {"static"}
+    assert {r["method"] for r in records} == {"pose_only", "oracle"} and all(r["seed"] == 3 for r in records)
+    md = markdown(table, ["static"], 1, 3)
+    assert METHODS["pose_only"].label in md and "Static" in md and "Wilson" in md
+    with pytest.raises(ValueError, match="'telepathy'"):
+        run_table(["telepathy"], ["static"], 1)
+    with pytest.raises(ValueError, match="'sideways'"):
+        run_table(["oracle"], ["sideways"], 1)
+
+
+def test_main_writes_json_markdown_and_episodes(tmp_path, capsys):
+    out = pouring_success.main(["--episodes", "1", "--methods", "pose_only", "--scenes", "linear", "--workers", "1",
+                                "--json", str(tmp_path / "t.json"), "--episodes-out", str(tmp_path / "e.jsonl")])
+    assert out["table"]["pose_only"]["linear"]["episodes"] == 1
+    assert json.loads((tmp_path / "t.json").read_text())["episodes"] == 1
+    assert "Dym.(L)" in (tmp_path / "t.md").read_text()
+    rows = [json.loads(line) for line in (tmp_path / "e.jsonl").read_text().splitlines()]
+    assert len(rows) == 1 and {"success", "spilled", "poured", "volume_error", "wall_time"} <= set(rows[0])
+
+
+def test_demo_overlays_the_perception_score_map(tmp_path):
+    from pourit_gym.demo import record_demo
+
+    path = record_demo("PourIt/PourStatic-v0", tmp_path / "d.png", seed=0, policy="servo", perception="flow")
+    assert path.stat().st_size > 10_000
+    with pytest.raises(ValueError, match="gif"):
+        record_demo("PourIt/PourStatic-v0", tmp_path / "d.gif")
+
+
+def test_ppo_example_trains_and_plugs_into_the_evaluation(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    from benchmarks import train_ppo
+
+    res = train_ppo.main(["--timesteps", "64", "--n-steps", "32", "--eval-episodes", "1", "--out", str(tmp_path)])
+    assert (tmp_path / "model.zip").is_file() and res["ppo"]["episodes"] == 1 and res["servo"]["episodes"] == 1
