@@ -24,19 +24,22 @@ import torch
 
 from perception.data import LiquidSegmentationDataset
 from perception.metrics import ConfusionMeter
-from perception.segmenter import SHIPPED, PourItSegmenter
+from perception.registry import PERCEPTIONS, make_perception
+from perception.segmenter import PourItSegmenter
 from pourit_gym.dataset_tools import read_image
 
 SPLITS = ("test_seen", "test_unseen")
-LABELS = {"pourit": "PourIt! (CAM + feature contrast)", "cam": "CAM (no contrast)"}
+LABELS = dict(PERCEPTIONS)
+DEFAULT_METHODS = ("supervised", "pourit", "afa", "cam", "flow")  # the paper's Tab. 1 order
 
 
 def make_segmenter(name: str, checkpoints: dict[str, str]):
     if name in checkpoints:
         return PourItSegmenter(checkpoints[name])
-    if name in SHIPPED:
-        return PourItSegmenter.shipped(name)
-    raise ValueError(f"unknown method {name!r}; expected one of {sorted(SHIPPED)} or give --checkpoint {name}=PATH")
+    if name in PERCEPTIONS:
+        return make_perception(name)
+    raise ValueError(f"unknown method {name!r}; expected one of {sorted(PERCEPTIONS)} "
+                     f"or give --checkpoint {name}=PATH")
 
 
 def run_segmenter(segmenter, rgb: np.ndarray, record: dict, prev: np.ndarray | None = None):
@@ -73,7 +76,7 @@ def evaluate_split(segmenter, root: Path, split: str, limit: int | None) -> tupl
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--dataset", type=Path, default=Path("data/pourit_sim"), help="dataset root")
-    parser.add_argument("--methods", nargs="+", default=["pourit", "cam"], help="methods (rows)")
+    parser.add_argument("--methods", nargs="+", default=list(DEFAULT_METHODS), help="methods (rows)")
     parser.add_argument(
         "--checkpoint",
         action="append",
@@ -98,17 +101,24 @@ def main(argv: list[str] | None = None) -> dict:
         row["perception_ms"] = 1000 * float(np.median(all_times))
         row["perception_hz"] = 1.0 / float(np.median(all_times))
         results["rows"][name] = row
-    print(f"Liquid segmentation mIoU (%) on {args.dataset} — {platform.machine()}, {args.threads} threads")
-    print("| method | test_seen | test_unseen | perception step (ms, Hz) |")
-    print("|---|---:|---:|---:|")
+    lines = [
+        f"Liquid segmentation mIoU (%) on {args.dataset} — {platform.machine()}, {args.threads} threads",
+        "",
+        "| method | test_seen | test_unseen | liquid IoU σ=0.5 (seen / unseen) | perception step (ms, Hz) |",
+        "|---|---:|---:|---:|---:|",
+    ]
     for name, row in results["rows"].items():
-        print(
+        liq = " / ".join(f"{row[sp]['sigma_0.5']['liquid_iou']:.1f}" for sp in SPLITS)
+        lines.append(
             f"| {LABELS.get(name, name)} | {row['test_seen']['mIoU']:.1f} | {row['test_unseen']['mIoU']:.1f} "
-            f"| {row['perception_ms']:.0f} ms ({row['perception_hz']:.1f} Hz) |"
+            f"| {liq} | {row['perception_ms']:.0f} ms ({row['perception_hz']:.1f} Hz) |"
         )
+    md = "\n".join(lines)
+    print(md)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(results, indent=2))
+        args.json.with_suffix(".md").write_text(md + "\n")
     return results
 
 

@@ -56,12 +56,10 @@ class PourItSegmenter:
             raise ValueError(f"checkpoint config {str(config_path)!r} not found (it sits next to the .pt file)")
         cfg = json.loads(config_path.read_text())
         self.method = cfg.get("method", "pourit")
-        kw = dict(last_stride=cfg.get("last_stride", 1), third_stride=cfg.get("third_stride", 2))
-        if self.method in DENSE_METHODS:
-            self.model = DenseLiquidNet(cfg.get("backbone", "mit_b0"), **kw)
-        else:
-            self.model = PourItClassifier(cfg.get("backbone", "mit_b0"), pooling=cfg.get("pooling", "max"),
-                                          topk_fraction=cfg.get("topk_fraction", 0.05), **kw)
+        kw = dict(last_stride=cfg.get("last_stride", 1), third_stride=cfg.get("third_stride", 2),
+                  pooling=cfg.get("pooling", "max"), topk_fraction=cfg.get("topk_fraction", 0.05))
+        net = DenseLiquidNet if self.method in DENSE_METHODS else PourItClassifier
+        self.model = net(cfg.get("backbone", "mit_b0"), **kw)
         load_checkpoint(self.model, path)
         self.roi = RoiSpec(margin=cfg.get("roi_margin", 0.01)) if cfg.get("roi", False) else None
         self.input_size = int(cfg.get("image_size", 256))

@@ -151,11 +151,47 @@ class PairedBatchSampler(torch.utils.data.Sampler):
         return len(self.pairs) // (self.batch_size // 2)
 
 
-def learning_rate_factor(step: int, cfg: TrainConfig) -> float:
-    """Linear warm-up, then poly decay to zero at the last iteration."""
-    if step < cfg.lr_warmup_iterations:
-        return (step + 1) / cfg.lr_warmup_iterations
-    return (1.0 - step / cfg.iterations) ** cfg.poly_power
+def learning_rate_factor(step: int, cfg: TrainConfig, start: int = 0) -> float:
+    """Linear warm-up (from ``start``, where a branch's fresh optimiser begins), then poly decay to zero."""
+    poly = (1.0 - step / cfg.iterations) ** cfg.poly_power
+    if step - start < cfg.lr_warmup_iterations:
+        return poly * (step - start + 1) / cfg.lr_warmup_iterations
+    return poly
+
+
+ARCH_KEYS = ("backbone", "last_stride", "third_stride", "image_size", "roi", "roi_margin", "pooling", "topk_fraction",
+             "iterations", "warmup_iterations", "seed")
+
+
+def load_branch_state(path: str | Path, cfg: TrainConfig, model: torch.nn.Module) -> dict:
+    """Load a shared warm-up (``pourit train --stop-at N``) into ``model``; returns the saved state.
+
+    The warm-up must come from the same architecture, input, budget and seed (a branch
+    continues its schedule). The encoder and classifier load strictly; a dense model's
+    decoder and affinity head are the only parameters allowed to be new.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"warm-up state {str(path)!r} not found (make it with `pourit train --stop-at N`)")
+    state = torch.load(path, map_location="cpu", weights_only=False)
+    if not isinstance(state, dict) or not {"model", "step", "config"} <= set(state):
+        raise ValueError(f"{str(path)!r} is not a warm-up state written by `pourit train --stop-at`")
+    bad = {k: (state["config"].get(k), getattr(cfg, k)) for k in ARCH_KEYS if state["config"].get(k) != getattr(cfg, k)}
+    if bad:
+        raise ValueError(f"warm-up state {str(path)!r} does not match this config: " +
+                         ", ".join(f"{k} {a!r} there vs {b!r} here" for k, (a, b) in bad.items()))
+    if state["step"] > cfg.warmup_iterations:
+        raise ValueError(f"warm-up state {str(path)!r} is at step {state['step']}, past the cls-only warm-up "
+                         f"({cfg.warmup_iterations}): it is not a shared starting point")
+    own = model.state_dict()
+    missing = set(own) - set(state["model"])
+    unexpected = set(state["model"]) - set(own)
+    allowed_new = {k for k in missing if k.split(".")[0] in ("decoder", "attn_proj")}
+    if unexpected or missing - allowed_new:
+        raise ValueError(f"warm-up state {str(path)!r} does not fit a {type(model).__name__}: "
+                         f"missing {sorted(missing - allowed_new)}, unexpected {sorted(unexpected)}")
+    model.load_state_dict({**own, **state["model"]}, strict=True)
+    return state
 
 
 def predict_maps(model: torch.nn.Module, images: torch.Tensor, method: str) -> torch.Tensor:
@@ -245,22 +281,36 @@ class _Step:
 
 
 def build_model(cfg: TrainConfig) -> torch.nn.Module:
-    kw = dict(last_stride=cfg.last_stride, third_stride=cfg.third_stride)
+    kw = dict(last_stride=cfg.last_stride, third_stride=cfg.third_stride, pooling=cfg.pooling,
+              topk_fraction=cfg.topk_fraction)
     if cfg.method in ("afa", "supervised"):
         return DenseLiquidNet(cfg.backbone, **kw)
-    return PourItClassifier(cfg.backbone, pooling=cfg.pooling, topk_fraction=cfg.topk_fraction, **kw)
+    return PourItClassifier(cfg.backbone, **kw)
 
 
-def train(cfg: TrainConfig, data: str | Path, out: str | Path, progress: bool = True) -> Path:
-    """Train and write ``out/model.pt`` (state dict), ``out/config.json`` and ``out/log.jsonl``."""
+def train(cfg: TrainConfig, data: str | Path, out: str | Path, progress: bool = True,
+          stop_at: int | None = None, init: str | Path | None = None) -> Path:
+    """Train and write ``out/model.pt`` (state dict), ``out/config.json`` and ``out/log.jsonl``.
+
+    ``stop_at=N`` ends after N iterations of the full schedule and also writes
+    ``out/state.pt`` (model, optimiser, step): a shared cls-only warm-up. ``init`` starts
+    from such a state and runs the rest of the schedule — every method branches from the
+    same warm-up, which is how the methods' runs share the first ``warmup_iterations``
+    without paying for them again. Deterministic either way.
+    """
     out = Path(out)
+    if stop_at is not None and not 1 <= stop_at <= cfg.warmup_iterations:
+        raise ValueError(f"stop_at must be in [1, warmup_iterations={cfg.warmup_iterations}], got {stop_at!r}")
     out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed)
     torch.set_num_threads(cfg.threads)
     torch.use_deterministic_algorithms(True, warn_only=True)
-    gen = torch.Generator().manual_seed(cfg.seed)
-    train_gen = torch.Generator().manual_seed(cfg.seed + 1)
+    model = build_model(cfg)
+    state = load_branch_state(init, cfg, model) if init is not None else None
+    start = state["step"] if state is not None else 0
+    gen = torch.Generator().manual_seed(cfg.seed + 7919 * start)  # a branch draws fresh, seeded batches
+    train_gen = torch.Generator().manual_seed(cfg.seed + 1 + 7919 * start)
     augment, roi = Augment(crop=cfg.image_size), cfg.roi_spec
     if cfg.method == "supervised":  # the upper bound: the only method that sees train masks
         train_set = LiquidSegmentationDataset(data, "train", augment=augment, full_supervision=True,
@@ -276,26 +326,36 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, progress: bool = 
     else:
         loader = DataLoader(train_set, batch_size=cfg.batch_size, shuffle=True, drop_last=True, generator=gen)
 
-    model = build_model(cfg)
     groups = model.param_groups(cfg.lr_backbone, cfg.lr_head, cfg.weight_decay)
     base_lrs = [g["lr"] for g in groups]
     optim = torch.optim.AdamW(groups)
+    warm_start = 0  # where the learning-rate warm-up starts: a fresh optimiser warms up again
+    if state is not None:
+        if state.get("model_class") == type(model).__name__ and "optim" in state:
+            optim.load_state_dict(state["optim"])
+        else:
+            warm_start = start
     losses = _Step(cfg, model)
+    end = stop_at if stop_at is not None else cfg.iterations
     (out / "config.json").write_text(json.dumps(dataclasses.asdict(cfg), indent=2))
     log = (out / "log.jsonl").open("w")
+    if state is not None:  # the shared warm-up's curve, so the branch's log is the whole run
+        for rec in state.get("log", []):
+            log.write(json.dumps(rec) + "\n")
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=cfg.iterations, desc=f"train {cfg.method}", unit="it", dynamic_ncols=True)
-    step, t0 = 0, time.perf_counter()
+        bar = tqdm(total=end - start, desc=f"train {cfg.method}", unit="it", dynamic_ncols=True)
+    step, t0 = start, time.perf_counter()
+    records: list[dict] = list(state.get("log", [])) if state is not None else []
     model.train()
-    while step < cfg.iterations:
+    while step < end:
         for batch in loader:
-            if step >= cfg.iterations:
+            if step >= end:
                 break
             for g, lr in zip(optim.param_groups, base_lrs):
-                g["lr"] = lr * learning_rate_factor(step, cfg)
+                g["lr"] = lr * learning_rate_factor(step, cfg, warm_start)
             labels = batch["label"]
             loss, logits, parts = losses(batch, step)
             optim.zero_grad(set_to_none=True)
@@ -311,11 +371,12 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, progress: bool = 
                 "elapsed_s": time.perf_counter() - t0,
             }
             step += 1
-            if step % cfg.eval_every == 0 or step == cfg.iterations:
+            if step % cfg.eval_every == 0 or step == end:
                 rec["val_mIoU"] = evaluate_cams(model, val_set, method=cfg.method)["mIoU"]
                 torch.save(model.state_dict(), out / "model.pt")
             log.write(json.dumps(rec) + "\n")
             log.flush()
+            records.append(rec)
             if bar is not None:
                 bar.update(1)
                 shown = {"loss": f"{rec['loss']:.3f}", "acc": f"{acc:.2f}"}
@@ -326,4 +387,7 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, progress: bool = 
         bar.close()
     log.close()
     torch.save(model.state_dict(), out / "model.pt")
+    if stop_at is not None:
+        torch.save({"model": model.state_dict(), "optim": optim.state_dict(), "step": step, "log": records,
+                    "model_class": type(model).__name__, "config": dataclasses.asdict(cfg)}, out / "state.pt")
     return out / "model.pt"

@@ -65,8 +65,11 @@ def test_training_never_opens_a_train_mask(ds, tmp_path, monkeypatch):
 def test_lr_schedule_warms_up_then_decays():
     cfg = TrainConfig(iterations=100, lr_warmup_iterations=10)
     f = [learning_rate_factor(s, cfg) for s in range(100)]
-    assert f[0] == pytest.approx(0.1) and f[9] == pytest.approx(1.0)
+    assert f[0] == pytest.approx(0.1) and f[9] == pytest.approx((1 - 9 / 100) ** 0.9)
     assert all(a >= b for a, b in zip(f[10:], f[11:])) and f[-1] < 0.05
+    # a branch with a fresh optimiser warms up again from its first step, under the same decay
+    assert learning_rate_factor(50, cfg, start=50) == pytest.approx(0.1 * 0.5**0.9)
+    assert learning_rate_factor(59, cfg, start=50) == pytest.approx(learning_rate_factor(59, cfg))
 
 
 def test_config_errors_name_the_value(tmp_path):
@@ -118,3 +121,36 @@ def test_shipped_pourit_model_runs_in_the_env():
     obs, *_ = env.step(np.zeros(4))
     assert obs["liquid_distance"].shape == (3,)
     env.close()
+
+
+ROI_TINY = {**TINY, "iterations": 4, "warmup_iterations": 2, "eval_every": 2, "roi": True, "third_stride": 1}
+
+
+def test_methods_branch_deterministically_from_a_shared_warm_up(ds, tmp_path):
+    train(TrainConfig(**ROI_TINY, method="cam"), ds, tmp_path / "w", progress=False, stop_at=2)
+    state = tmp_path / "w" / "state.pt"
+    assert state.is_file()
+    runs = {}
+    for m in ("pourit", "afa", "supervised"):
+        runs[m] = _log(train(TrainConfig(**ROI_TINY, method=m), ds, tmp_path / m, progress=False, init=state).parent)
+        assert [r["step"] for r in runs[m]] == [0, 1, 2, 3]  # the warm-up's curve, then the branch
+    again = _log(train(TrainConfig(**ROI_TINY, method="pourit"), ds, tmp_path / "p2", progress=False, init=state).parent)
+    assert [r["loss"] for r in again] == [r["loss"] for r in runs["pourit"]]
+    assert runs["afa"][-1]["l_aff"] > 0 and runs["supervised"][-1]["l_seg"] > 0
+    with pytest.raises(ValueError, match="image_size"):
+        train(TrainConfig(**{**ROI_TINY, "image_size": 96}), ds, tmp_path / "x", progress=False, init=state)
+    with pytest.raises(ValueError, match="stop_at"):
+        train(TrainConfig(**ROI_TINY), ds, tmp_path / "y", progress=False, stop_at=3)
+
+
+def test_roi_segmenter_needs_its_box_and_pastes_into_the_frame(ds, tmp_path):
+    from perception.roi import Box
+
+    ckpt = train(TrainConfig(**{**ROI_TINY, "iterations": 1, "warmup_iterations": 1}), ds, tmp_path / "r",
+                 progress=False)
+    seg = PourItSegmenter(ckpt)
+    rgb = np.zeros((64, 64, 3), np.uint8)
+    with pytest.raises(ValueError, match="ROI"):
+        seg.predict(rgb)
+    res = seg.predict(rgb, Box(8, 8, 40))
+    assert res.cam.shape == (64, 64) and not res.cam[:8].any() and not res.cam[:, 48:].any()

@@ -29,10 +29,7 @@ class PourItClassifier(nn.Module):
         super().__init__()
         if backbone not in BACKBONES:
             raise ValueError(f"unknown backbone {backbone!r}; choose one of {sorted(BACKBONES)}")
-        if pooling not in POOLINGS:
-            raise ValueError(f"unknown pooling {pooling!r}; expected one of {POOLINGS}")
-        if not 0.0 < topk_fraction <= 1.0:
-            raise ValueError(f"topk_fraction must be in (0, 1], got {topk_fraction!r}")
+        check_pooling(pooling, topk_fraction)
         self.pooling, self.topk_fraction = pooling, topk_fraction
         self.backbone_name = backbone
         self.encoder = BACKBONES[backbone](last_stride=last_stride, **backbone_kwargs)
@@ -43,12 +40,7 @@ class PourItClassifier(nn.Module):
         """Return logits (B, 1) and F4 (B, C, H/16, W/16) [and all four stage maps]."""
         feats = self.encoder.forward_features(x)
         f4 = feats[-1]
-        if self.pooling == "max":
-            logits = self.classifier(F.adaptive_max_pool2d(f4, 1)).flatten(1)
-        else:  # top-k: the mean of the k highest scores of the (pre-pool) score map
-            scores = self.classifier(f4).flatten(1)
-            k = max(1, round(self.topk_fraction * scores.shape[1]))
-            logits = scores.topk(k, dim=1).values.mean(dim=1, keepdim=True)
+        logits = pooled_logits(self.classifier, f4, self.pooling, self.topk_fraction)
         return (logits, f4, feats) if return_all else (logits, f4)
 
     def param_groups(self, lr_backbone: float = 6e-5, lr_head: float = 6e-4,
@@ -60,6 +52,24 @@ class PourItClassifier(nn.Module):
             {"params": list(self.classifier.parameters()), "lr": lr_head,
              "weight_decay": weight_decay, "name": "head"},
         ]
+
+
+def pooled_logits(classifier: nn.Conv2d, f4: Tensor, pooling: str = "max", topk_fraction: float = 0.05) -> Tensor:
+    """Image logits (B, 1): GMP then the 1x1 conv, or the mean of the top-k scores of the score map."""
+    if pooling == "max":
+        return classifier(F.adaptive_max_pool2d(f4, 1)).flatten(1)
+    if pooling != "topk":
+        raise ValueError(f"unknown pooling {pooling!r}; expected one of {POOLINGS}")
+    scores = classifier(f4).flatten(1)
+    k = max(1, round(topk_fraction * scores.shape[1]))
+    return scores.topk(k, dim=1).values.mean(dim=1, keepdim=True)
+
+
+def check_pooling(pooling: str, topk_fraction: float) -> None:
+    if pooling not in POOLINGS:
+        raise ValueError(f"unknown pooling {pooling!r}; expected one of {POOLINGS}")
+    if not 0.0 < topk_fraction <= 1.0:
+        raise ValueError(f"topk_fraction must be in (0, 1], got {topk_fraction!r}")
 
 
 def classification_loss(logits: Tensor, labels: Tensor) -> Tensor:

@@ -22,7 +22,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from perception.models.classifier import BACKBONES
+from perception.models.classifier import BACKBONES, check_pooling, pooled_logits
 
 
 class LightDecoder(nn.Module):
@@ -57,11 +57,13 @@ class DenseOutput:
 class DenseLiquidNet(nn.Module):
     def __init__(
         self, backbone: str = "mit_b0", last_stride: int = 1, third_stride: int = 2, embed_dim: int = 64,
-        attn_blocks: int = 2,
+        attn_blocks: int = 2, pooling: str = "max", topk_fraction: float = 0.05,
     ) -> None:
         super().__init__()
         if backbone not in BACKBONES:
             raise ValueError(f"unknown backbone {backbone!r}; choose one of {sorted(BACKBONES)}")
+        check_pooling(pooling, topk_fraction)
+        self.pooling, self.topk_fraction = pooling, topk_fraction
         self.backbone_name = backbone
         self.encoder = BACKBONES[backbone](last_stride=last_stride, third_stride=third_stride)
         dims = self.encoder.embed_dims
@@ -74,7 +76,7 @@ class DenseLiquidNet(nn.Module):
     def forward(self, x: Tensor) -> tuple[Tensor, Tensor]:
         feats = self.encoder.forward_features(x)
         f4 = feats[-1]
-        return self.classifier(F.adaptive_max_pool2d(f4, 1)).flatten(1), f4
+        return pooled_logits(self.classifier, f4, self.pooling, self.topk_fraction), f4
 
     def forward_dense(self, x: Tensor, with_affinity: bool = True) -> DenseOutput:
         if with_affinity:
@@ -84,7 +86,7 @@ class DenseLiquidNet(nn.Module):
         else:
             feats, affinity = self.encoder.forward_features(x), torch.zeros(())
         f4 = feats[-1]
-        logits = self.classifier(F.adaptive_max_pool2d(f4, 1)).flatten(1)
+        logits = pooled_logits(self.classifier, f4, self.pooling, self.topk_fraction)
         return DenseOutput(logits, f4, self.decoder(feats), affinity)
 
     @torch.no_grad()
