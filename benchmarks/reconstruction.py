@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from perception.geometry import liquid_to_target_distance
-from perception.segmenter import SHIPPED
+from perception.registry import SHIPPED
 from policies import PoseOnlyPourer
 from pourit_gym.env import PourEnv
 from pourit_gym.liquid_distance import lift_stream, mouth_center
@@ -83,7 +83,10 @@ def collect(episodes: int, seed: int, segmenter=None) -> dict[str, dict[str, lis
                     ("gt_mask_stub_pose", env.pose_estimates(), frame.liquid_mask),
                 ]
                 if segmenter is not None:
-                    cases.append(("pourit_mask_stub_pose", env.pose_estimates(), segmenter.predict(frame.rgb).mask))
+                    est = env.pose_estimates()
+                    pred = segmenter.predict_with_poses(frame.rgb, env.camera.K, env.camera.T_world_cam,
+                                                        est["source"], est["target"])
+                    cases.append(("pourit_mask_stub_pose", est, pred.mask))
                 for row, est, mask in cases:
                     stream = lift_stream(mask, env.camera, est["source"])
                     if len(stream) == 0:

@@ -87,6 +87,8 @@ class PourerConfig:
     stop_anticipation: float = 0.35  # s of flow still to come after the stop decision
     servo_gain: float = 0.2  # fraction of the perceived offset corrected per step
     servo_limit: float = 0.08  # m: largest correction of the pouring point
+    servo_outlier: float = 0.08  # m: a perceived offset larger than this is a perception error, not a miss
+    servo_window: int = 3  # the correction uses the median of the last this-many accepted readings
 
 
 @dataclass
@@ -100,6 +102,7 @@ class PoseOnlyPourer:
         self._prev_fill: float | None = None
         self._rate = 0.0
         self.correction = np.zeros(2)
+        self._readings: list[np.ndarray] = []
 
     def __post_init__(self) -> None:
         self.reset()
@@ -151,10 +154,20 @@ class PoseOnlyPourer:
 
 @dataclass
 class VisualServoPourer(PoseOnlyPourer):
-    """Closed-loop pourer: corrects the pouring point from the perceived liquid-to-target distance."""
+    """Closed-loop pourer: corrects the pouring point from the perceived liquid-to-target distance.
+
+    A learned mask is wrong now and then (a false detection before the stream
+    starts, a blob on an edge), so readings farther than ``servo_outlier`` from
+    the mouth are dropped and the correction integrates the median of the last
+    ``servo_window`` accepted ones: one bad frame cannot move the pouring point.
+    """
 
     def update_correction(self, o: ParsedObservation) -> None:
         if self.phase != "pour" or not o.distance_valid:
             return
         cfg = self.config
-        self.correction = np.clip(self.correction + cfg.servo_gain * o.distance, -cfg.servo_limit, cfg.servo_limit)
+        if not np.all(np.isfinite(o.distance)) or np.linalg.norm(o.distance) > cfg.servo_outlier:
+            return
+        self._readings = (self._readings + [o.distance])[-cfg.servo_window:]
+        reading = np.median(np.stack(self._readings), axis=0)
+        self.correction = np.clip(self.correction + cfg.servo_gain * reading, -cfg.servo_limit, cfg.servo_limit)

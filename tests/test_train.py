@@ -134,7 +134,8 @@ def test_methods_branch_deterministically_from_a_shared_warm_up(ds, tmp_path):
     for m in ("pourit", "afa", "supervised"):
         runs[m] = _log(train(TrainConfig(**ROI_TINY, method=m), ds, tmp_path / m, progress=False, init=state).parent)
         assert [r["step"] for r in runs[m]] == [0, 1, 2, 3]  # the warm-up's curve, then the branch
-    again = _log(train(TrainConfig(**ROI_TINY, method="pourit"), ds, tmp_path / "p2", progress=False, init=state).parent)
+    cfg = TrainConfig(**ROI_TINY, method="pourit")
+    again = _log(train(cfg, ds, tmp_path / "p2", progress=False, init=state).parent)
     assert [r["loss"] for r in again] == [r["loss"] for r in runs["pourit"]]
     assert runs["afa"][-1]["l_aff"] > 0 and runs["supervised"][-1]["l_seg"] > 0
     with pytest.raises(ValueError, match="image_size"):
