@@ -29,7 +29,7 @@ from perception.segmenter import PourItSegmenter
 from pourit_gym.dataset_tools import read_image
 
 SPLITS = ("test_seen", "test_unseen")
-LABELS = dict(PERCEPTIONS)
+LABELS = {**PERCEPTIONS, "no_pos": "PourIt! without L_pos (Tab. 4)", "no_neg": "PourIt! without L_neg (Tab. 4)"}
 DEFAULT_METHODS = ("supervised", "pourit", "afa", "cam", "flow")  # the paper's Tab. 1 order
 
 

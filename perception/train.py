@@ -81,6 +81,7 @@ class TrainConfig:
     threads: int = 1
     paired_batches: bool = True
     seed: int = 0
+    device: str = "cpu"  # "cuda" trains on a GPU (B1 at 512² is a GPU job); checkpoints are saved for the CPU
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -90,6 +91,8 @@ class TrainConfig:
         for name in ("iterations", "batch_size", "image_size", "eval_every", "threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"config {name} must be >= 1, got {getattr(self, name)!r}")
+        if self.device not in ("cpu", "cuda") and not self.device.startswith("cuda:"):
+            raise ValueError(f"config device must be 'cpu' or 'cuda[:N]', got {self.device!r}")
         if not 0.0 < self.contrast_eps <= 1.0:
             raise ValueError(f"config contrast_eps must be in (0, 1], got {self.contrast_eps!r}")
 
@@ -208,7 +211,8 @@ def evaluate_cams(model: torch.nn.Module, dataset, batch_size: int = 8, method: 
     meter = ConfusionMeter()
     with torch.no_grad():
         for batch in DataLoader(dataset, batch_size=batch_size, shuffle=False):
-            cam = predict_maps(model, batch["image"], method)
+            device = next(model.parameters()).device
+            cam = predict_maps(model, batch["image"].to(device), method).cpu()
             for c, m, box in zip(cam.numpy(), batch["mask"].numpy(), batch.get("box", [None] * len(cam))):
                 if box is not None:  # a ROI model: its map pasted into the full frame
                     c = paste_roi(c, Box(*box.tolist()), m.shape)
@@ -326,6 +330,10 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, progress: bool = 
     else:
         loader = DataLoader(train_set, batch_size=cfg.batch_size, shuffle=True, drop_last=True, generator=gen)
 
+    device = torch.device(cfg.device)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"config device {cfg.device!r}: no CUDA device is available here")
+    model.to(device)  # before the optimiser, so that loaded optimiser state lands on the same device
     groups = model.param_groups(cfg.lr_backbone, cfg.lr_head, cfg.weight_decay)
     base_lrs = [g["lr"] for g in groups]
     optim = torch.optim.AdamW(groups)
@@ -336,6 +344,8 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, progress: bool = 
         else:
             warm_start = start
     losses = _Step(cfg, model)
+    if losses.par is not None:
+        losses.par.to(device)
     end = stop_at if stop_at is not None else cfg.iterations
     (out / "config.json").write_text(json.dumps(dataclasses.asdict(cfg), indent=2))
     log = (out / "log.jsonl").open("w")
@@ -356,6 +366,7 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, progress: bool = 
                 break
             for g, lr in zip(optim.param_groups, base_lrs):
                 g["lr"] = lr * learning_rate_factor(step, cfg, warm_start)
+            batch = {k: v.to(device) if torch.is_tensor(v) else v for k, v in batch.items()}
             labels = batch["label"]
             loss, logits, parts = losses(batch, step)
             optim.zero_grad(set_to_none=True)
@@ -373,7 +384,7 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, progress: bool = 
             step += 1
             if step % cfg.eval_every == 0 or step == end:
                 rec["val_mIoU"] = evaluate_cams(model, val_set, method=cfg.method)["mIoU"]
-                torch.save(model.state_dict(), out / "model.pt")
+                torch.save({k: v.cpu() for k, v in model.state_dict().items()}, out / "model.pt")
             log.write(json.dumps(rec) + "\n")
             log.flush()
             records.append(rec)
@@ -386,6 +397,7 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, progress: bool = 
     if bar is not None:
         bar.close()
     log.close()
+    model.cpu()
     torch.save(model.state_dict(), out / "model.pt")
     if stop_at is not None:
         torch.save({"model": model.state_dict(), "optim": optim.state_dict(), "step": step, "log": records,

@@ -175,6 +175,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         use_pos=False if args.no_pos else None,
         use_neg=False if args.no_neg else None,
         threads=args.threads,
+        device=args.device,
     )
     path = train(cfg, args.data, args.out, stop_at=args.stop_at, init=args.init)
     print(f"wrote {path}")
@@ -252,6 +253,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=None, help="seed (default: the config's)")
     p.add_argument("--iterations", type=int, default=None, help="iterations (default: the config's)")
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: the config's)")
+    p.add_argument("--device", default=None, help="cpu or cuda (default: the config's)")
     p.add_argument("--stop-at", type=int, default=None,
                    help="end after N iterations of the schedule and write OUT/state.pt: a shared cls-only warm-up")
     p.add_argument("--init", type=Path, default=None, help="branch from a warm-up's state.pt (same config)")
