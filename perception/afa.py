@@ -5,7 +5,8 @@ One training step (after the same classification-only warm-up as PourIt!):
 
 1. **CAM** of the image from the classifier (no gradient), label-gated, min–max
    normalised, upsampled to the input.
-2. **PAR** — pixel-adaptive refinement (:class:`PixelAdaptiveRefinement`): the
+2. **PAR** — pixel-adaptive refinement (:class:`PixelAdaptiveRefinement`), at
+   half the input resolution as in AFA's code: the
    CAM is diffused ``num_iter`` = 10 times over each pixel's 8 neighbours at
    dilations (1, 2, 4, 8, 12, 24), weighted by a softmax of RGB similarity
    (``-(|I_i - I_j| / std_j / 0.3)²``) plus 0.01 × a softmax of spatial

@@ -16,7 +16,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from perception.segmenter import SegmentationResult
+from perception.result import SegmentationResult
 
 __all__ = ["FlowSegmenter", "dense_flow"]
 

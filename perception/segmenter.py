@@ -14,7 +14,6 @@ with its estimated poses. Their maps come back in full-frame coordinates.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -26,16 +25,10 @@ from perception.models.classifier import PourItClassifier
 from perception.models.decoder import DenseLiquidNet
 from perception.models.mit import load_checkpoint
 from perception.registry import CHECKPOINTS, SHIPPED  # noqa: F401  (re-exported)
+from perception.result import SegmentationResult
 from perception.roi import Box, RoiSpec, crop_roi, liquid_roi, paste_roi
 
 DENSE_METHODS = ("afa", "supervised")  # models whose map is a decoder's output, not a CAM
-
-
-@dataclass
-class SegmentationResult:
-    cam: np.ndarray  # (H, W) float32 in [0, 1], zero when no liquid is predicted
-    mask: np.ndarray  # (H, W) bool, cam >= sigma
-    score: float  # probability that liquid is flowing
 
 
 class PourItSegmenter:

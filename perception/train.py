@@ -76,6 +76,7 @@ class TrainConfig:
     contrast_eps: float = 0.7
     use_pos: bool = True
     use_neg: bool = True
+    contrast_weight: float = 1.0  # weight of L_pos and L_neg (the paper: 1)
     eval_every: int = 300
     eval_images: int = 96
     threads: int = 1
@@ -93,6 +94,8 @@ class TrainConfig:
                 raise ValueError(f"config {name} must be >= 1, got {getattr(self, name)!r}")
         if self.device not in ("cpu", "cuda") and not self.device.startswith("cuda:"):
             raise ValueError(f"config device must be 'cpu' or 'cuda[:N]', got {self.device!r}")
+        if not (np.isfinite(self.contrast_weight) and self.contrast_weight >= 0):
+            raise ValueError(f"config contrast_weight must be a finite number >= 0, got {self.contrast_weight!r}")
         if not 0.0 < self.contrast_eps <= 1.0:
             raise ValueError(f"config contrast_eps must be in (0, 1], got {self.contrast_eps!r}")
 
@@ -254,7 +257,9 @@ class _Step:
                                    labels > 0.5)
                 parts["l_pos"], parts["l_neg"] = feature_contrast_loss(f4, cam, cfg.contrast_eps,
                                                                        generator=self.contrast_gen)
-            loss = total_loss(l_cls, parts["l_pos"], parts["l_neg"], step, cfg.warmup_iterations, use_pos, use_neg)
+            w = cfg.contrast_weight
+            loss = total_loss(l_cls, parts["l_pos"], parts["l_neg"], step, cfg.warmup_iterations, use_pos, use_neg,
+                              pos_weight=w, neg_weight=w)
             return loss, logits, {"l_cls": l_cls, **parts}
         size = images.shape[-2:]
         if cfg.method == "supervised":
@@ -272,11 +277,15 @@ class _Step:
             with torch.no_grad():
                 grid = out.f4.shape[-2:]
                 cam = gate_cam(normalise_cam(cam_from_features(out.f4, model.classifier.weight)), positive)
-                refined = gate_cam(normalise_cam(self.par(images, cam[:, None])[:, 0]), positive)
-                aff_target = affinity_labels(pseudo_labels(refined, labels), grid)
+                small = F.interpolate(images, scale_factor=0.5, mode="bilinear", align_corners=False)
+
+                def refine(m: torch.Tensor) -> torch.Tensor:  # PAR at half resolution, as AFA runs it
+                    r = F.interpolate(self.par(small, m[:, None]), size=size, mode="bilinear", align_corners=False)
+                    return gate_cam(normalise_cam(r[:, 0]), positive)
+
+                aff_target = affinity_labels(pseudo_labels(refine(cam), labels), grid)
                 walked = gate_cam(normalise_cam(random_walk(cam, out.affinity)), positive)
-                walked = gate_cam(normalise_cam(self.par(images, walked[:, None])[:, 0]), positive)
-                seg_target = pseudo_labels(walked, labels)
+                seg_target = pseudo_labels(refine(walked), labels)
             parts["l_aff"] = affinity_loss(out.affinity, aff_target)
             seg = F.interpolate(out.seg[:, None], size=size, mode="bilinear", align_corners=False)[:, 0]
             parts["l_seg"] = masked_bce(seg, seg_target)

@@ -141,3 +141,17 @@ def test_dense_model_shapes_and_score_map():
     assert float(prob.min()) >= 0.0 and float(prob.max()) <= 1.0
     logits, f4 = net(x)  # the CAM pipeline's contract
     assert logits.shape == (2, 1) and f4.shape[-2:] == (8, 8)
+
+
+def test_flow_perception_runs_in_the_env_without_torch():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, numpy as np, gymnasium as gym, pourit_gym\n"
+        "env = gym.make('PourIt/PourStatic-v0', perception='flow')\n"
+        "env.reset(seed=0); env.step(np.zeros(4, np.float32))\n"
+        "print(env.unwrapped.last_perception.mask.shape, 'torch' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.split() == ["(256,", "256)", "False"]
