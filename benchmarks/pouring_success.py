@@ -60,6 +60,7 @@ def run_table(
     workers: int = 2,
     env_kwargs: dict | None = None,
     progress: Callable[[int], None] | None = None,
+    threads: int | None = None,
 ) -> tuple[dict, list[dict]]:
     """Summaries ``{method: {scene: summary}}`` and every episode's record (with method and scene)."""
     for m in methods:
@@ -75,7 +76,7 @@ def run_table(
         table[m] = {}
         for s in scenes:
             res = evaluate(SCENES[s], spec.policy, episodes, seed=seed, perception=spec.perception,
-                           workers=workers, env_kwargs=env_kwargs, progress=progress)
+                           workers=workers, env_kwargs=env_kwargs, progress=progress, threads=threads)
             table[m][s] = summarise(res)
             records += [{"method": m, "scene": s, **r} for r in to_records(res)]
     return table, records
@@ -99,11 +100,36 @@ def markdown(table: dict, scenes: list[str], episodes: int, seed: int, paper: bo
         poured = 100 * np.mean([row[s]["mean_in_target"] for s in scenes])
         lines.append(f"| {METHODS[m].label} | " + " | ".join(_rate(row[s]) for s in scenes)
                      + f" | {spill:.1f} | {poured:.1f} |")
-    if paper and set(scenes) == set(SCENES):
+    with_paper = [m for m in table if METHODS[m].paper]
+    if paper and with_paper and set(scenes) == set(SCENES):
         lines += ["", "Paper (real robot, 15 attempts per cell): "
                   + "; ".join(f"{METHODS[m].label} " + " / ".join(f"{v:.1f}" for v in METHODS[m].paper)
-                              for m in table if METHODS[m].paper)]
+                              for m in with_paper)]
     return "\n".join(lines)
+
+
+def merge(paths: list[Path], out: Path | None = None) -> dict:
+    """One table from several runs' JSON (e.g. one method per run); they must share episodes and seed."""
+    runs = [json.loads(Path(p).read_text()) for p in paths]
+    keys = {(r["episodes"], r["seed"]) for r in runs}
+    if len(keys) != 1:
+        raise ValueError(f"runs differ in (episodes, seed): {sorted(keys)}; only like runs can be merged")
+    table: dict = {}
+    for r in runs:
+        table.update(r["table"])
+    episodes, seed = keys.pop()
+    scenes = [s for s in SCENES if all(s in row for row in table.values())]
+    elapsed = sum(r.get("elapsed_s", 0.0) for r in runs)
+    md = markdown(table, scenes, episodes, seed)
+    md += f"\n\n{elapsed / 60:.1f} min in all ({len(runs)} runs) on {platform.machine()}"
+    print(md)
+    merged = {"episodes": episodes, "seed": seed, "elapsed_s": elapsed, "machine": runs[0].get("machine"),
+              "workers": runs[0].get("workers"), "table": table}
+    if out:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(merged, indent=2))
+        out.with_suffix(".md").write_text(md + "\n")
+    return merged
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -113,16 +139,22 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--methods", nargs="+", default=list(DEFAULT_METHODS), help=f"rows ({sorted(METHODS)})")
     parser.add_argument("--scenes", nargs="+", default=list(SCENES), help="columns (static, linear, random)")
     parser.add_argument("--workers", type=int, default=2, help="worker processes (one simulator each)")
+    parser.add_argument("--threads", type=int, default=None,
+                        help="torch threads per worker for learned perception (default: cores / workers)")
     parser.add_argument("--json", type=Path, default=None, help="write the table as JSON (and .md beside it)")
     parser.add_argument("--episodes-out", type=Path, default=None, help="every episode as JSON lines")
+    parser.add_argument("--merge", type=Path, nargs="+", default=None, metavar="JSON",
+                        help="combine tables written by earlier runs (same episodes and seed) instead of running")
     args = parser.parse_args(argv)
+    if args.merge:
+        return merge(args.merge, args.json)
     from tqdm import tqdm
 
     t0 = time.perf_counter()
     total = len(args.methods) * len(args.scenes) * args.episodes
     with tqdm(total=total, desc="pouring", unit="ep", dynamic_ncols=True) as bar:
         table, records = run_table(args.methods, args.scenes, args.episodes, args.seed, args.workers,
-                                   progress=bar.update)
+                                   progress=bar.update, threads=args.threads)
     elapsed = time.perf_counter() - t0
     md = markdown(table, args.scenes, args.episodes, args.seed)
     md += f"\n\n{elapsed / 60:.1f} min on {platform.machine()} ({platform.processor() or platform.platform()}), " \

@@ -99,8 +99,13 @@ def evaluate(
     workers: int = 1,
     env_kwargs: dict | None = None,
     progress: Callable[[int], None] | None = None,
+    threads: int | None = None,
 ) -> list[EpisodeResult]:
-    """Evaluate ``policy`` (a registered name, or a Policy object when ``workers == 1``)."""
+    """Evaluate ``policy`` (a registered name, or a Policy object when ``workers == 1``).
+
+    ``threads``: torch threads per process for a learned perception (default: the
+    cores shared out between the workers; with one worker, torch's own default).
+    """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     if workers < 1:
@@ -114,6 +119,8 @@ def evaluate(
     if workers == 1:
         pol = make_policy(policy) if isinstance(policy, str) else policy
         env = gym.make(env_id, perception=perception, **env_kwargs)
+        if threads is not None and "torch" in sys.modules:
+            sys.modules["torch"].set_num_threads(threads)
         results = []
         try:
             for s in seeds:
@@ -126,7 +133,7 @@ def evaluate(
     chunks = [seeds[i::workers] for i in range(workers) if seeds[i::workers]]
     results = []
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        threads = max(1, (os.cpu_count() or 1) // workers)
+        threads = threads or max(1, (os.cpu_count() or 1) // workers)
         jobs = [(env_id, policy, perception, env_kwargs, c, threads) for c in chunks]
         for chunk in pool.map(_run_chunk, jobs):
             results.extend(chunk)

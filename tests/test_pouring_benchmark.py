@@ -45,3 +45,17 @@ def test_ppo_example_trains_and_plugs_into_the_evaluation(tmp_path):
 
     res = train_ppo.main(["--timesteps", "64", "--n-steps", "32", "--eval-episodes", "1", "--out", str(tmp_path)])
     assert (tmp_path / "model.zip").is_file() and res["ppo"]["episodes"] == 1 and res["servo"]["episodes"] == 1
+
+
+def test_runs_merge_into_one_table(tmp_path):
+    for m in ("pose_only", "oracle"):
+        pouring_success.main(["--episodes", "1", "--methods", m, "--scenes", "static", "--workers", "1",
+                              "--json", str(tmp_path / f"{m}.json")])
+    merged = pouring_success.main(["--merge", str(tmp_path / "pose_only.json"), str(tmp_path / "oracle.json"),
+                                   "--json", str(tmp_path / "all.json")])
+    assert set(merged["table"]) == {"pose_only", "oracle"}
+    assert "Oracle-mask feedback" in (tmp_path / "all.md").read_text()
+    pouring_success.main(["--episodes", "2", "--methods", "pose_only", "--scenes", "static", "--workers", "1",
+                          "--json", str(tmp_path / "two.json")])
+    with pytest.raises(ValueError, match="episodes, seed"):
+        pouring_success.merge([tmp_path / "two.json", tmp_path / "oracle.json"])
