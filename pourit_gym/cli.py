@@ -176,6 +176,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         use_neg=False if args.no_neg else None,
         threads=args.threads,
         device=args.device,
+        contrast_weight=args.contrast_weight,
     )
     path = train(cfg, args.data, args.out, stop_at=args.stop_at, init=args.init)
     print(f"wrote {path}")
@@ -243,9 +244,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true", help="replace a dataset already in --out")
     p.set_defaults(func=cmd_collect)
 
-    p = sub.add_parser("train", help="train a weakly supervised liquid segmenter (PourIt!, plain CAM)",
+    p = sub.add_parser("train", help="train a liquid segmenter (PourIt!, plain CAM, AFA-style, supervised)",
                        formatter_class=fmt)
-    p.add_argument("--method", default="pourit", help="pourit (CAM + feature contrast) or cam (no contrast)")
+    p.add_argument("--method", default="pourit",
+                   help="pourit (CAM + feature contrast), cam (no contrast), afa (AFA-style), supervised (upper bound)")
     p.add_argument("--config", type=Path, default=Path(__file__).resolve().parent.parent / "perception" / "configs"
                    / "pourit_b0.json", help="training config (JSON)")
     p.add_argument("--data", type=Path, default=Path("data/pourit_sim"), help="dataset made by `pourit collect`")
@@ -257,6 +259,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stop-at", type=int, default=None,
                    help="end after N iterations of the schedule and write OUT/state.pt: a shared cls-only warm-up")
     p.add_argument("--init", type=Path, default=None, help="branch from a warm-up's state.pt (same config)")
+    p.add_argument("--contrast-weight", type=float, default=None,
+                   help="weight of L_pos and L_neg (default: the config's; the paper uses 1)")
     p.add_argument("--no-pos", action="store_true", help="ablation: drop L_pos")
     p.add_argument("--no-neg", action="store_true", help="ablation: drop L_neg")
     p.set_defaults(func=cmd_train)
