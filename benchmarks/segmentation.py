@@ -29,7 +29,8 @@ from perception.segmenter import PourItSegmenter
 from pourit_gym.dataset_tools import read_image
 
 SPLITS = ("test_seen", "test_unseen")
-LABELS = {**PERCEPTIONS, "no_pos": "PourIt! without L_pos (Tab. 4)", "no_neg": "PourIt! without L_neg (Tab. 4)"}
+LABELS = {**PERCEPTIONS, "no_pos": "PourIt! without L_pos (Tab. 4)", "no_neg": "PourIt! without L_neg (Tab. 4)",
+          "pourit_w1": "PourIt! with the paper's contrast weight 1"}
 DEFAULT_METHODS = ("supervised", "pourit", "afa", "cam", "flow")  # the paper's Tab. 1 order
 
 
