@@ -212,9 +212,9 @@ def evaluate_cams(model: torch.nn.Module, dataset, batch_size: int = 8, method: 
     """mIoU (SPEC §3) of the method's prediction-gated score maps over ``dataset``, on the full frame."""
     model.eval()
     meter = ConfusionMeter()
+    device = next(model.parameters()).device
     with torch.no_grad():
         for batch in DataLoader(dataset, batch_size=batch_size, shuffle=False):
-            device = next(model.parameters()).device
             cam = predict_maps(model, batch["image"].to(device), method).cpu()
             for c, m, box in zip(cam.numpy(), batch["mask"].numpy(), batch.get("box", [None] * len(cam))):
                 if box is not None:  # a ROI model: its map pasted into the full frame

@@ -22,7 +22,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from perception.models.classifier import BACKBONES, check_pooling, pooled_logits
+from perception.models.classifier import PourItClassifier, pooled_logits
 
 
 class LightDecoder(nn.Module):
@@ -54,29 +54,18 @@ class DenseOutput:
     affinity: Tensor  # (B, N, N) in (0, 1), N = h*w: learned affinity between F4 positions
 
 
-class DenseLiquidNet(nn.Module):
+class DenseLiquidNet(PourItClassifier):
+    """The classifier (its ``forward`` and CAM contract unchanged) plus the decoder and affinity head."""
+
     def __init__(
         self, backbone: str = "mit_b0", last_stride: int = 1, third_stride: int = 2, embed_dim: int = 64,
         attn_blocks: int = 2, pooling: str = "max", topk_fraction: float = 0.05,
     ) -> None:
-        super().__init__()
-        if backbone not in BACKBONES:
-            raise ValueError(f"unknown backbone {backbone!r}; choose one of {sorted(BACKBONES)}")
-        check_pooling(pooling, topk_fraction)
-        self.pooling, self.topk_fraction = pooling, topk_fraction
-        self.backbone_name = backbone
-        self.encoder = BACKBONES[backbone](last_stride=last_stride, third_stride=third_stride)
-        dims = self.encoder.embed_dims
-        self.classifier = nn.Conv2d(dims[-1], 1, 1, bias=False)
-        self.decoder = LightDecoder(tuple(dims), embed_dim)
+        super().__init__(backbone, last_stride, pooling, topk_fraction, third_stride=third_stride)
+        self.decoder = LightDecoder(tuple(self.encoder.embed_dims), embed_dim)
         heads = self.encoder.stages[-1][0].attn.num_heads
         self.attn_blocks = attn_blocks
         self.attn_proj = nn.Conv2d(heads * attn_blocks, 1, 1)
-
-    def forward(self, x: Tensor) -> tuple[Tensor, Tensor]:
-        feats = self.encoder.forward_features(x)
-        f4 = feats[-1]
-        return pooled_logits(self.classifier, f4, self.pooling, self.topk_fraction), f4
 
     def forward_dense(self, x: Tensor, with_affinity: bool = True) -> DenseOutput:
         if with_affinity:
