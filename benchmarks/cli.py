@@ -7,8 +7,12 @@
     pourit collect --out data/pourit_sim   # the PourIt! sim dataset (train / test_seen / test_unseen)
     pourit dataset check data/pourit_sim   # verify it; `pourit dataset sheet DIR` for contact sheets
 
-User mistakes (unknown policy, bad scene file, bad value) end with one line on
-stderr and exit status 2, not a traceback.
+User mistakes (unknown policy, bad scene file, bad value, an output path that
+cannot be written) end with one line on stderr and exit status 2, not a
+traceback; output paths are checked before the work starts. Ctrl-C ends any
+command with one line and exit status 130, and every output is written whole or
+not at all (a temporary file renamed when complete; a dataset stays marked as
+half-made until ``collect`` finishes).
 """
 
 from __future__ import annotations
@@ -20,7 +24,8 @@ import sys
 import time
 from pathlib import Path
 
-from pourit_gym.registration import ENV_ID_BY_MOTION, MOTION_LABELS
+from perception.output_files import atomic_output, check_writable, check_writable_dir, write_text_atomic
+from pourit_gym.registration import ENV_ID_BY_MOTION, MAX_EPISODE_STEPS, MOTION_LABELS
 
 BENCH_METHODS = ("pose_only", "afa", "pourit", "cam", "flow", "supervised", "oracle", "true_distance")  # rows
 
@@ -29,10 +34,17 @@ class UserError(Exception):
     """A mistake in the command line or its inputs: reported in one line."""
 
 
-def _progress(total: int, desc: str):
+class _Parser(argparse.ArgumentParser):
+    """argparse, with its errors in one line (it prints the usage first); ``--help`` still shows everything."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _progress(total: int, desc: str, unit: str = "ep"):
     from tqdm import tqdm
 
-    return tqdm(total=total, desc=desc, unit="ep", dynamic_ncols=True, file=sys.stderr)
+    return tqdm(total=total, desc=desc, unit=unit, dynamic_ncols=True, file=sys.stderr)
 
 
 def _env_kwargs(args: argparse.Namespace) -> dict:
@@ -57,20 +69,35 @@ def cmd_bench(args: argparse.Namespace) -> int:
                                or SHIPPED[METHODS[m].perception].is_file()]
     for m in methods:
         _check_choice("--methods", m, METHODS)
+    if args.json:
+        check_writable(args.json, "--json")
     scenes = list(ENV_ID_BY_MOTION)
     t0 = time.perf_counter()
     with _progress(len(methods) * len(scenes) * args.episodes, "bench") as bar:
         table, records = run_table(methods, scenes, args.episodes, args.seed, args.workers,
-                                   env_kwargs=_env_kwargs(args), progress=bar.update)
+                                   env_kwargs=_env_kwargs(args), progress=bar.update, **_backend(args))
     elapsed = time.perf_counter() - t0
     print("\n" + markdown(table, scenes, args.episodes, args.seed))
     print(f"\n{elapsed:.0f} s on {platform.machine()} with {args.workers} worker(s); "
           "the full table: python -m benchmarks.pouring_success --episodes 30")
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"episodes": args.episodes, "seed": args.seed, "elapsed_s": elapsed,
-                                         "table": table, "episodes_detail": records}, indent=2))
+        write_text_atomic(args.json, json.dumps({"episodes": args.episodes, "seed": args.seed, "elapsed_s": elapsed,
+                                                 "table": table, "episodes_detail": records}, indent=2))
     return 0
+
+
+def _backend(args: argparse.Namespace) -> dict:
+    """``--backend``/``--address`` as evaluate's keywords, checked before any episode runs."""
+    if args.address is not None and args.backend != "ray":
+        raise UserError(f"--address {args.address!r} is for --backend ray, not --backend {args.backend}")
+    if args.backend == "ray":
+        from policies.ray_backend import import_ray
+
+        try:
+            import_ray()
+        except RuntimeError as exc:
+            raise UserError(str(exc)) from exc
+    return {"backend": args.backend, "address": args.address}
 
 
 def _check_choice(flag: str, value: str, allowed) -> None:
@@ -84,11 +111,13 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
     _check_choice("--policy", args.policy, POLICIES)
     _check_choice("--perception", args.perception, PERCEPTION_NAMES)
+    if args.out:
+        check_writable(args.out, "--out")
     kwargs = _env_kwargs(args)
     with _progress(args.episodes, f"{args.policy}/{args.perception}/{args.scene}") as bar:
         res = evaluate(
             ENV_ID_BY_MOTION[args.scene], args.policy, args.episodes, seed=args.seed, perception=args.perception,
-            workers=args.workers, env_kwargs=kwargs, progress=bar.update,
+            workers=args.workers, env_kwargs=kwargs, progress=bar.update, **_backend(args),
         )
     s = summarise(res)
     print(
@@ -96,8 +125,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         f"spilled {100 * s['mean_spilled']:.1f} %, |volume error| {100 * s['mean_abs_volume_error']:.1f} %"
     )
     if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        with args.out.open("w") as f:
+        with atomic_output(args.out) as tmp, tmp.open("w") as f:
             for rec in to_records(res):
                 f.write(json.dumps(rec) + "\n")
         print(f"per-episode results: {args.out}")
@@ -111,8 +139,11 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
     _check_choice("--policy", args.policy, POLICIES)
     _check_choice("--perception", args.perception, PERCEPTION_NAMES)
-    path = record_demo(ENV_ID_BY_MOTION[args.scene], args.video, seed=args.seed, policy=args.policy,
-                       perception=args.perception, env_kwargs=_env_kwargs(args))
+    check_writable(args.video, "--video")
+    kwargs = _env_kwargs(args)
+    with _progress(MAX_EPISODE_STEPS, "demo", unit="step") as bar:
+        path = record_demo(ENV_ID_BY_MOTION[args.scene], args.video, seed=args.seed, policy=args.policy,
+                           perception=args.perception, env_kwargs=kwargs, progress=bar.update)
     print(f"wrote {path}")
     return 0
 
@@ -122,14 +153,14 @@ def cmd_speed(args: argparse.Namespace) -> int:
 
     argv = ["--episodes", str(args.episodes), "--seed", str(args.seed)]
     if args.json:
-        argv += ["--json", str(args.json)]
+        argv += ["--json", str(check_writable(args.json, "--json"))]
     sim_speed.main(argv)
     return 0
 
 
 def cmd_collect(args: argparse.Namespace) -> int:
     from policies import PoseOnlyPourer
-    from pourit_gym.collect import CollectConfig, collect, planned_episodes
+    from pourit_gym.collect import CollectConfig, check_output, collect, planned_episodes
 
     kw = dict(
         seed=args.seed, tap_fraction=args.tap_fraction, frames_per_episode=args.frames_per_episode,
@@ -137,6 +168,10 @@ def cmd_collect(args: argparse.Namespace) -> int:
     )
     if args.scene_file:
         kw["scene"] = _env_kwargs(args)["scene"]
+    kw["split_scenes"] = _split_scenes(args.scene_file_for)
+    kw["splits"] = tuple(args.splits)
+    check_output(args.out, args.overwrite)  # before the progress bar: a refusal is one line
+    check_writable_dir(args.out, "--out")
     if args.small:
         cfg = CollectConfig.small(**kw)
     else:
@@ -151,6 +186,23 @@ def cmd_collect(args: argparse.Namespace) -> int:
     return 0
 
 
+def _split_scenes(items: list[str]) -> dict:
+    """``--scene-file-for SPLIT=PATH`` (repeatable) as {split: scene}."""
+    from perception.dataset_format import SPLITS
+    from pourit_gym.scene_config import load_scene_file
+
+    out = {}
+    for item in items:
+        split, sep, path = item.partition("=")
+        if not sep or not path:
+            raise UserError(f"--scene-file-for wants SPLIT=PATH (e.g. test_unseen=my.json), got {item!r}")
+        _check_choice("--scene-file-for split", split, SPLITS)
+        if split in out:
+            raise UserError(f"--scene-file-for names {split!r} twice")
+        out[split] = load_scene_file(path)
+    return out
+
+
 def cmd_dataset(args: argparse.Namespace) -> int:
     from perception import dataset_tools
 
@@ -158,6 +210,8 @@ def cmd_dataset(args: argparse.Namespace) -> int:
         report = dataset_tools.check_dataset(args.dir)
         print(report.format())
         return 0 if report.ok else 1
+    if args.out:
+        check_writable_dir(args.out, "--out")
     paths = dataset_tools.contact_sheets(args.dir, out=args.out, n=args.n, seed=args.seed)
     for p in paths:
         print(f"wrote {p}")
@@ -165,10 +219,14 @@ def cmd_dataset(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from perception.train import TrainConfig, train
+    """Train, or with ``--resume DIR`` continue an interrupted run: its saved config and settings, unless a flag
+    says otherwise (and then the resume is refused, naming what differs)."""
+    import dataclasses
 
-    cfg = TrainConfig.from_file(
-        args.config,
+    from perception.train import TrainConfig, train
+    from perception.train_state import TrainingInterrupted, resume_settings
+
+    overrides = dict(
         method=args.method,
         seed=args.seed,
         iterations=args.iterations,
@@ -178,7 +236,32 @@ def cmd_train(args: argparse.Namespace) -> int:
         device=args.device,
         contrast_weight=args.contrast_weight,
     )
-    path = train(cfg, args.data, args.out, stop_at=args.stop_at, init=args.init)
+    run: dict = {}
+    out = args.out if args.out is not None else Path("runs/pourit")
+    if args.resume is not None:
+        if args.out is not None and args.out.resolve() != args.resume.resolve():
+            raise UserError(f"--out {str(args.out)!r} and --resume {str(args.resume)!r} name different folders")
+        if args.overwrite:
+            raise UserError("--overwrite and --resume contradict each other: replace the run or continue it")
+        out = args.resume
+        saved_cfg, run = resume_settings(out)
+        given = {k: v for k, v in overrides.items() if v is not None}
+        cfg = (TrainConfig.from_file(args.config, **given) if args.config is not None
+               else dataclasses.replace(saved_cfg, **given))
+    else:
+        overrides["method"] = args.method or "pourit"
+        from perception.train_config import DEFAULT_CONFIG
+
+        cfg = TrainConfig.from_file(args.config if args.config is not None else DEFAULT_CONFIG, **overrides)
+    data = args.data if args.data is not None else run.get("data", Path("data/pourit_sim"))
+    try:
+        path = train(cfg, data, out, stop_at=args.stop_at if args.stop_at is not None else run.get("stop_at"),
+                     init=args.init if args.init is not None else run.get("init"),
+                     save_every=args.save_every if args.save_every is not None else run.get("save_every"),
+                     resume=args.resume is not None, overwrite=args.overwrite)
+    except TrainingInterrupted as exc:  # one line: where the state is and the command that goes on
+        print(f"pourit train: {exc}", file=sys.stderr)
+        return 130
     print(f"wrote {path}")
     return 0
 
@@ -188,7 +271,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     perception_help = "oracle (ground-truth mask), none, or " + "; ".join(f"{k}: {v}" for k, v in PERCEPTIONS.items())
     fmt = argparse.ArgumentDefaultsHelpFormatter
-    parser = argparse.ArgumentParser(prog="pourit", description="PourIt! gym: simulated vision-based robotic pouring.")
+    parser = _Parser(prog="pourit", description="PourIt! gym: simulated vision-based robotic pouring.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     def common(p: argparse.ArgumentParser, episodes: int) -> None:
@@ -196,12 +279,19 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--episodes", type=int, default=episodes, help="episodes (per cell)")
         p.add_argument("--scene-file", type=Path, default=None, help="JSON scene file with your own assets")
 
+    def backend_options(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--backend", default="process", choices=("process", "ray"),
+                       help="where episodes run: worker processes here, or Ray tasks (pip install -e '.[cluster]')")
+        p.add_argument("--address", default=None,
+                       help="with --backend ray: HEAD:6379 of a running Ray cluster; None starts a local instance")
+
     p = sub.add_parser("bench", help="short benchmark: policies x scenes, success table", formatter_class=fmt)
     common(p, 5)
     p.add_argument("--workers", type=int, default=2, help="worker processes")
     p.add_argument("--methods", nargs="+", default=None,
                    help="rows (default: every row of Tab. 3 whose checkpoint ships)")
     p.add_argument("--json", type=Path, default=None, help="also write the table as JSON")
+    backend_options(p)
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("evaluate", help="evaluate one policy in one scene", formatter_class=fmt)
@@ -211,6 +301,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scene", default="static", choices=sorted(ENV_ID_BY_MOTION), help="target motion")
     p.add_argument("--workers", type=int, default=2, help="worker processes")
     p.add_argument("--out", type=Path, default=None, help="per-episode results as JSON lines")
+    backend_options(p)
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("demo", help="record one episode as a video", formatter_class=fmt)
@@ -228,6 +319,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", type=Path, default=None, help="also write JSON")
     p.set_defaults(func=cmd_speed)
 
+    from perception.dataset_format import SPLITS
     from perception.train_config import DEFAULT_CONFIG
     from pourit_gym.collect import PAPER_SIZES
 
@@ -245,16 +337,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--min-liquid-pixels", type=int, default=15, help="stream pixels for a frame to count as flowing")
     p.add_argument("--scene-file", type=Path, default=None,
                    help="JSON scene file: replaces the seen/unseen presets for every split")
+    p.add_argument("--scene-file-for", action="append", default=[], metavar="SPLIT=PATH",
+                   help="JSON scene file for one split (repeatable; wins over --scene-file for that split)")
+    p.add_argument("--splits", nargs="+", choices=SPLITS, default=list(SPLITS),
+                   help="make only these splits (each exactly as in the full dataset)")
     p.add_argument("--overwrite", action="store_true", help="replace a dataset already in --out")
     p.set_defaults(func=cmd_collect)
 
     p = sub.add_parser("train", help="train a liquid segmenter (PourIt!, plain CAM, AFA-style, supervised)",
                        formatter_class=fmt)
-    p.add_argument("--method", default="pourit",
-                   help="; ".join(f"{name}: {PERCEPTIONS[name]}" for name in learned_methods()))
-    p.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="training config (JSON)")
-    p.add_argument("--data", type=Path, default=Path("data/pourit_sim"), help="dataset made by `pourit collect`")
-    p.add_argument("--out", type=Path, default=Path("runs/pourit"), help="output folder (model.pt, log.jsonl)")
+    p.add_argument("--method", default=None,
+                   help="; ".join(f"{name}: {PERCEPTIONS[name]}" for name in learned_methods())
+                   + " (default: pourit; with --resume: the run's)")
+    p.add_argument("--config", type=Path, default=None,
+                   help=f"training config (JSON) (default: {DEFAULT_CONFIG.name}; with --resume: the run's)")
+    p.add_argument("--data", type=Path, default=None,
+                   help="dataset made by `pourit collect` (default: data/pourit_sim; with --resume: the run's)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="run folder: model.pt, config.json, log.jsonl (default: runs/pourit)")
+    p.add_argument("--overwrite", action="store_true", help="replace a run already in --out (else refused)")
+    p.add_argument("--resume", type=Path, default=None, metavar="DIR",
+                   help="continue the interrupted run in DIR from its last saved state (same result as uninterrupted)")
+    p.add_argument("--save-every", type=int, default=None,
+                   help="iterations between resumable states (DIR/resume.pt) (default: 200; with --resume: the run's)")
     p.add_argument("--seed", type=int, default=None, help="seed (default: the config's)")
     p.add_argument("--iterations", type=int, default=None, help="iterations (default: the config's)")
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: the config's)")
@@ -286,11 +391,17 @@ def main(argv: list[str] | None = None) -> int:
     if getattr(args, "workers", 1) < 1:
         print(f"pourit: error: --workers must be >= 1, got {args.workers}", file=sys.stderr)
         return 2
+    if isinstance(getattr(args, "seed", None), int) and args.seed < 0:  # Gymnasium takes seeds >= 0 only
+        print(f"pourit: error: --seed must be >= 0, got {args.seed}", file=sys.stderr)
+        return 2
     try:
         return args.func(args)
-    except (UserError, ValueError, FileNotFoundError) as exc:
+    except (UserError, ValueError, OSError) as exc:  # OSError: a disk full or a folder gone while writing
         print(f"pourit: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # Ctrl-C: outputs are written whole or not at all, so nothing half-written remains
+        print(f"pourit {args.command}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

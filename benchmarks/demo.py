@@ -1,17 +1,27 @@
 """Record one episode as a video: the camera frame with the perception's score map
 (the CAM, for PourIt!) overlaid as a heat map, the outline of the mask the env used
 (cyan), and the 3D stream lifted from that mask projected back into the image
-(green) next to the true particles (red), with the perceived and true distances."""
+(green) next to the true particles (red), with the perceived and true distances.
+
+The video is H.264 (``avc1``, what browsers play) where OpenCV's build has the encoder, else MPEG-4 Part 2
+(``mp4v``) with a one-line note; it is written under a temporary name and renamed once complete."""
 
 from __future__ import annotations
 
+import os
+import sys
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import cv2
 import gymnasium as gym
 import numpy as np
 
+from perception.output_files import atomic_output
 from pourit_gym.liquid_distance import lift_stream
+
+CODECS = ("avc1", "mp4v")  # preferred first: H.264, then MPEG-4 Part 2 (always in OpenCV's pip wheels)
 
 
 def annotate(env, obs: dict, info: dict) -> np.ndarray:
@@ -45,10 +55,56 @@ def annotate(env, obs: dict, info: dict) -> np.ndarray:
     return big
 
 
+@contextmanager
+def _quiet_stderr() -> Iterator[None]:
+    """Silence file descriptor 2: OpenCV's FFmpeg prints several lines when an encoder is missing."""
+    sys.stderr.flush()
+    saved, devnull = os.dup(2), os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(devnull)
+
+
+def open_video(path: Path, size: tuple[int, int], fps: float = 10.0) -> tuple[cv2.VideoWriter, str]:
+    """A writer for ``path`` (width, height) with the first codec of :data:`CODECS` that opens, and its name."""
+    for codec in CODECS:
+        with _quiet_stderr():
+            writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*codec), fps, size)
+        if writer.isOpened():
+            if codec != CODECS[0]:
+                print(f"demo: no H.264 (avc1) encoder in this OpenCV build; wrote MPEG-4 Part 2 ({codec}), which "
+                      "browsers may not play (ffmpeg -i IN -c:v libx264 OUT converts it)", file=sys.stderr)
+            return writer, codec
+        writer.release()
+    raise ValueError(f"could not open a video writer for {str(path)!r} with any of {list(CODECS)}")
+
+
+def write_video(frames: list[np.ndarray], path: Path, fps: float = 10.0) -> str:
+    """Write RGB ``frames`` to ``path`` whole (a temporary file renamed at the end); returns the codec used."""
+    h, w = frames[0].shape[:2]
+    with atomic_output(path) as tmp:
+        writer, codec = open_video(tmp, (w, h), fps)
+        try:
+            for f in frames:
+                writer.write(np.ascontiguousarray(f[..., ::-1]))
+        finally:
+            writer.release()
+    return codec
+
+
 def record_demo(
     env_id: str, path: Path, seed: int = 0, policy: str = "servo", perception: str = "pourit",
-    env_kwargs: dict | None = None,
+    env_kwargs: dict | None = None, progress: Callable[[int], None] | None = None, max_steps: int | None = None,
 ) -> Path:
+    """Run one episode and write it to ``path`` (.mp4, or .png for a strip of 6 frames).
+
+    ``progress(1)`` is called after each control step (an episode takes a couple of minutes with a learned
+    perception); ``max_steps`` cuts the episode short (for quick looks and tests).
+    """
     from policies.evaluate import make_policy
 
     path = Path(path)
@@ -56,25 +112,27 @@ def record_demo(
         raise ValueError(f"--video must end in .mp4 or .png, got {str(path)!r}")
     env = gym.make(env_id, perception=perception, **(env_kwargs or {}))
     pol = make_policy(policy, control_hz=env.unwrapped.control_hz)
+    fps = float(env.unwrapped.control_hz)  # real time
     obs, info = env.reset(seed=seed)
     pol.reset()
     frames = [annotate(env, obs, info)]
-    while True:
-        obs, _, term, trunc, info = env.step(pol.act(obs))
-        frames.append(annotate(env, obs, info))
-        if term or trunc:
-            break
-    env.close()
-    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        steps = 0
+        while max_steps is None or steps < max_steps:
+            obs, _, term, trunc, info = env.step(pol.act(obs))
+            frames.append(annotate(env, obs, info))
+            steps += 1
+            if progress:
+                progress(1)
+            if term or trunc:
+                break
+    finally:
+        env.close()
     if path.suffix.lower() == ".png":
         pick = np.linspace(0, len(frames) - 1, 6).astype(int)
-        cv2.imwrite(str(path), np.concatenate([frames[i] for i in pick], axis=1)[..., ::-1])
+        with atomic_output(path) as tmp:
+            if not cv2.imwrite(str(tmp), np.concatenate([frames[i] for i in pick], axis=1)[..., ::-1]):
+                raise OSError(f"could not write {path}")
         return path
-    h, w = frames[0].shape[:2]
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 10, (w, h))
-    if not writer.isOpened():
-        raise ValueError(f"could not open a video writer for {str(path)!r}")
-    for f in frames:
-        writer.write(f[..., ::-1])
-    writer.release()
+    write_video(frames, path, fps=fps)
     return path

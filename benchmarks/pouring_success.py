@@ -19,6 +19,7 @@ figures (15 attempts per cell) are printed for reference.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import platform
 import time
@@ -28,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from perception.output_files import check_writable, write_text_atomic
 from policies.evaluate import evaluate, summarise, to_records
 from policies.failure import CAUSES
 from pourit_gym.registration import ENV_ID_BY_MOTION, MOTION_LABELS
@@ -65,8 +67,13 @@ def run_table(
     env_kwargs: dict | None = None,
     progress: Callable[[int], None] | None = None,
     threads: int | None = None,
+    backend: str = "process",
+    address: str | None = None,
 ) -> tuple[dict, list[dict]]:
-    """Summaries ``{method: {scene: summary}}`` and every episode's record (with method and scene)."""
+    """Summaries ``{method: {scene: summary}}`` and every episode's record (with method and scene).
+
+    ``backend``/``address``: as :func:`policies.evaluate.evaluate`'s; on Ray, every cell runs in one session.
+    """
     for m in methods:
         if m not in METHODS:
             raise ValueError(f"unknown method {m!r}; expected one of {sorted(METHODS)}")
@@ -75,14 +82,20 @@ def run_table(
             raise ValueError(f"unknown scene {s!r}; expected one of {sorted(SCENES)}")
     table: dict[str, dict] = {}
     records: list[dict] = []
-    for m in methods:
-        spec = METHODS[m]
-        table[m] = {}
-        for s in scenes:
-            res = evaluate(SCENES[s], spec.policy, episodes, seed=seed, perception=spec.perception,
-                           workers=workers, env_kwargs=env_kwargs, progress=progress, threads=threads)
-            table[m][s] = summarise(res)
-            records += [{"method": m, "scene": s, **r} for r in to_records(res)]
+    with contextlib.ExitStack() as session:
+        if backend == "ray":
+            from policies.ray_backend import ray_session
+
+            session.enter_context(ray_session(workers, address))
+        for m in methods:
+            spec = METHODS[m]
+            table[m] = {}
+            for s in scenes:
+                res = evaluate(SCENES[s], spec.policy, episodes, seed=seed, perception=spec.perception,
+                               workers=workers, env_kwargs=env_kwargs, progress=progress, threads=threads,
+                               backend=backend, address=address)
+                table[m][s] = summarise(res)
+                records += [{"method": m, "scene": s, **r} for r in to_records(res)]
     return table, records
 
 
@@ -135,9 +148,8 @@ def merge(paths: list[Path], out: Path | None = None) -> dict:
     merged = {"episodes": episodes, "seed": seed, "elapsed_s": elapsed, "machine": runs[0].get("machine"),
               "workers": runs[0].get("workers"), "table": table}
     if out:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(merged, indent=2))
-        out.with_suffix(".md").write_text(md + "\n")
+        write_text_atomic(out, json.dumps(merged, indent=2))
+        write_text_atomic(out.with_suffix(".md"), md + "\n")
     return merged
 
 
@@ -147,6 +159,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--seed", type=int, default=0, help="first episode seed")
     parser.add_argument("--methods", nargs="+", default=list(DEFAULT_METHODS), help=f"rows ({sorted(METHODS)})")
     parser.add_argument("--scenes", nargs="+", default=list(SCENES), help="columns (static, linear, random)")
+    parser.add_argument("--scene-file", default="seen", metavar="FILE_OR_NAME",
+                        help="what episodes are drawn from: a JSON scene file, or a shipped scene's name "
+                             "(seen, unseen, validation — tune on validation with seeds of its own, e.g. --seed 1000)")
     parser.add_argument("--workers", type=int, default=2, help="worker processes (one simulator each)")
     parser.add_argument("--threads", type=int, default=None,
                         help="torch threads per worker for learned perception (default: cores / workers)")
@@ -157,27 +172,39 @@ def main(argv: list[str] | None = None) -> dict:
     args = parser.parse_args(argv)
     if args.merge:
         return merge(args.merge, args.json)
+    from pourit_gym.scene_config import resolve_scene
+
+    try:
+        resolve_scene(args.scene_file)  # a bad file fails now, not in every worker
+    except ValueError as exc:
+        parser.error(f"--scene-file: {exc}")
+    env_kwargs = {"scene": args.scene_file} if args.scene_file != "seen" else None
+    try:  # an unwritable output fails now, not after the table has run
+        for flag, path in (("--json", args.json), ("--episodes-out", args.episodes_out)):
+            if path is not None:
+                check_writable(path, flag)
+    except ValueError as exc:
+        parser.error(str(exc))
     from tqdm import tqdm
 
     t0 = time.perf_counter()
     total = len(args.methods) * len(args.scenes) * args.episodes
     with tqdm(total=total, desc="pouring", unit="ep", dynamic_ncols=True) as bar:
         table, records = run_table(args.methods, args.scenes, args.episodes, args.seed, args.workers,
-                                   progress=bar.update, threads=args.threads)
+                                   env_kwargs=env_kwargs, progress=bar.update, threads=args.threads)
     elapsed = time.perf_counter() - t0
     md = markdown(table, args.scenes, args.episodes, args.seed)
+    md += f"\n\nscene: {args.scene_file}"
     md += f"\n\n{elapsed / 60:.1f} min on {platform.machine()} ({platform.processor() or platform.platform()}), " \
           f"{args.workers} worker(s)"
     print(md)
-    out = {"episodes": args.episodes, "seed": args.seed, "elapsed_s": elapsed, "workers": args.workers,
-           "machine": platform.platform(), "table": table}
+    out = {"episodes": args.episodes, "seed": args.seed, "scene": args.scene_file, "elapsed_s": elapsed,
+           "workers": args.workers, "machine": platform.platform(), "table": table}
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(out, indent=2))
-        args.json.with_suffix(".md").write_text(md + "\n")
+        write_text_atomic(args.json, json.dumps(out, indent=2))
+        write_text_atomic(args.json.with_suffix(".md"), md + "\n")
     if args.episodes_out:
-        args.episodes_out.parent.mkdir(parents=True, exist_ok=True)
-        args.episodes_out.write_text("".join(json.dumps(r) + "\n" for r in records))
+        write_text_atomic(args.episodes_out, "".join(json.dumps(r) + "\n" for r in records))
     return out
 
 

@@ -28,6 +28,7 @@ import numpy as np
 
 from perception.factory import make_perception
 from perception.geometry import liquid_to_target_distance
+from perception.output_files import write_text_atomic
 from perception.registry import SHIPPED
 from policies import PoseOnlyPourer
 from pourit_gym.env import PourEnv
@@ -155,8 +156,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
     ok = a["point_median_mm"] <= TARGET_MM and a["distance_median_mm"] <= TARGET_MM
     print(f"target (a) ≤ {TARGET_MM:.0f} mm both: {'met' if ok else 'NOT met'}")
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"episodes": args.episodes, "seed": args.seed, "rows": rows}, indent=2))
+        write_text_atomic(args.json, json.dumps({"episodes": args.episodes, "seed": args.seed, "rows": rows},
+                                                indent=2))
     return rows
 
 

@@ -1,6 +1,7 @@
 """Liquid segmentation on the sim dataset: the paper's Tab. 1 / Tab. 4 layout, plus perception speed.
 
     python -m benchmarks.segmentation --dataset data/pourit_sim --methods pourit cam --json results/segmentation.json
+    python -m benchmarks.segmentation --dataset data/my_scene --split test_unseen --methods flow
 
 Rows are methods, columns the ``test_seen`` and ``test_unseen`` splits; each cell
 is the mIoU of SPEC §3 (mean over σ ∈ {0.5, 0.7} of the mean of background and
@@ -26,6 +27,7 @@ from perception.data import LiquidSegmentationDataset
 from perception.dataset_format import read_image
 from perception.factory import make_perception
 from perception.metrics import ConfusionMeter
+from perception.output_files import check_writable, write_text_atomic
 from perception.registry import PERCEPTIONS
 from perception.segmenter import LearnedSegmenter
 
@@ -75,12 +77,23 @@ def evaluate_split(segmenter, root: Path, split: str, limit: int | None) -> tupl
     return meter, times
 
 
+def _methods_epilog() -> str:
+    """The method names and what each is, read from the registry (a registered method is listed at once)."""
+    lines = ["methods (--methods NAME ...):"]
+    lines += [f"  {name:<12} {label}" for name, label in PERCEPTIONS.items()]
+    lines.append("  NAME         a checkpoint of your own, given as --checkpoint NAME=PATH")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__, epilog=_methods_epilog(),
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--dataset", type=Path, default=Path("data/pourit_sim"), help="dataset root")
     parser.add_argument("--methods", nargs="+", default=list(DEFAULT_METHODS),
                         help=f"methods (rows): {', '.join(PERCEPTIONS)}, or a NAME given by --checkpoint "
-                             f"(default: {' '.join(DEFAULT_METHODS)})")
+                             f"(default: {' '.join(DEFAULT_METHODS)}; all listed below)")
+    parser.add_argument("--split", nargs="+", choices=SPLITS, default=list(SPLITS), dest="splits",
+                        help=f"test split(s) to score (columns; default: {' '.join(SPLITS)})")
     parser.add_argument(
         "--checkpoint",
         action="append",
@@ -92,13 +105,24 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--threads", type=int, default=2, help="torch threads for the timing (default: 2)")
     parser.add_argument("--json", type=Path, default=None, help="write the results as JSON here")
     args = parser.parse_args(argv)
+    bad = [c for c in args.checkpoint if "=" not in c]
+    if bad:
+        parser.error(f"--checkpoint wants NAME=PATH, got {bad[0]!r}")
     checkpoints = dict(c.split("=", 1) for c in args.checkpoint)
+    splits = [s for s in SPLITS if s in args.splits]
+    unknown = [m for m in args.methods if m not in checkpoints and m not in PERCEPTIONS]
+    if unknown:  # before any model is built or any image read
+        parser.error(f"unknown method {unknown[0]!r}; expected one of {sorted(PERCEPTIONS)} or a NAME given by "
+                     "--checkpoint NAME=PATH")
+    if args.json:
+        check_writable(args.json, "--json")
     torch.set_num_threads(args.threads)
-    results: dict = {"dataset": str(args.dataset), "machine": platform.platform(), "threads": args.threads, "rows": {}}
+    results: dict = {"dataset": str(args.dataset), "machine": platform.platform(), "threads": args.threads,
+                     "splits": splits, "rows": {}}
     for name in args.methods:
         seg = make_segmenter(name, checkpoints)
         row, all_times = {}, []
-        for split in SPLITS:
+        for split in splits:
             meter, times = evaluate_split(seg, args.dataset, split, args.limit)
             row[split] = meter.report()
             all_times += times[1:]  # the first call includes one-off start-up
@@ -108,21 +132,20 @@ def main(argv: list[str] | None = None) -> dict:
     lines = [
         f"Liquid segmentation mIoU (%) on {args.dataset} — {platform.machine()}, {args.threads} threads",
         "",
-        "| method | test_seen | test_unseen | liquid IoU σ=0.5 (seen / unseen) | perception step (ms, Hz) |",
-        "|---|---:|---:|---:|---:|",
+        f"| method | {' | '.join(splits)} | liquid IoU σ=0.5 ({' / '.join(s.removeprefix('test_') for s in splits)}) "
+        "| perception step (ms, Hz) |",
+        "|---|" + "---:|" * (len(splits) + 2),
     ]
     for name, row in results["rows"].items():
-        liq = " / ".join(f"{row[sp]['sigma_0.5']['liquid_iou']:.1f}" for sp in SPLITS)
-        lines.append(
-            f"| {LABELS.get(name, name)} | {row['test_seen']['mIoU']:.1f} | {row['test_unseen']['mIoU']:.1f} "
-            f"| {liq} | {row['perception_ms']:.0f} ms ({row['perception_hz']:.1f} Hz) |"
-        )
+        liq = " / ".join(f"{row[sp]['sigma_0.5']['liquid_iou']:.1f}" for sp in splits)
+        cells = " | ".join(f"{row[sp]['mIoU']:.1f}" for sp in splits)
+        speed = f"{row['perception_ms']:.0f} ms ({row['perception_hz']:.1f} Hz)"
+        lines.append(f"| {LABELS.get(name, name)} | {cells} | {liq} | {speed} |")
     md = "\n".join(lines)
     print(md)
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(results, indent=2))
-        args.json.with_suffix(".md").write_text(md + "\n")
+        write_text_atomic(args.json, json.dumps(results, indent=2))
+        write_text_atomic(args.json.with_suffix(".md"), md + "\n")
     return results
 
 

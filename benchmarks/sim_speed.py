@@ -25,6 +25,7 @@ from pathlib import Path
 import gymnasium as gym
 
 import pourit_gym  # noqa: F401
+from perception.output_files import write_text_atomic
 from policies import PoseOnlyPourer, PourerConfig
 
 TARGETS = {"physics": 10.0, "physics+render": 3.0, "full_oracle": 2.0}
@@ -80,8 +81,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
             f"| ≥ {r['target']:.0f} | {'yes' if r['meets_target'] else 'NO'} |"
         )
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"env": args.env, "machine": platform.platform(), "rows": rows}, indent=2))
+        write_text_atomic(args.json, json.dumps({"env": args.env, "machine": platform.platform(), "rows": rows},
+                                                indent=2))
     return rows
 
 

@@ -15,7 +15,16 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from perception.dataset_format import MASK_DIRS, SPLITS, DatasetError, read_image, read_manifest, read_mask
+from perception.dataset_format import (
+    IN_PROGRESS,
+    MASK_DIRS,
+    SPLITS,
+    DatasetError,
+    manifest_lines,
+    read_image,
+    read_manifest,
+    read_mask,
+)
 
 
 # --- check -------------------------------------------------------------------------------
@@ -62,10 +71,16 @@ def _tally(records: list[dict], key: str) -> dict[str, int]:
 def _check_split(root: Path, split: str, expected: int | None, rep: CheckReport) -> None:
     d = root / split
     try:
-        records = read_manifest(d)
+        manifest, lines = manifest_lines(d)
     except DatasetError as exc:
         rep.add(d / "manifest.jsonl", str(exc))
         return
+    records = []
+    for i, rec, problems in lines:  # a bad line is a finding of its own; the rest of the split is still checked
+        for problem in problems:
+            rep.add(f"{manifest}:{i}", problem)
+        if not problems:
+            records.append(rec)
     rep.sizes[split] = len(records)
     rep.labels[split] = _tally(records, "label")
     rep.liquids[split] = _tally([r for r in records if r["label"] == 1], "liquid")
@@ -126,14 +141,22 @@ def check_dataset(root: str | Path) -> CheckReport:
     rep = CheckReport(root)
     sizes: dict[str, int] = {}
     meta = root / "dataset.json"
+    if (root / IN_PROGRESS).exists():
+        rep.add(root / IN_PROGRESS, "half-made dataset: `pourit collect` was interrupted or failed before it "
+                "finished; make it again with `pourit collect --out DIR --overwrite`")
     try:
         sizes = json.loads(meta.read_text())["sizes"]
     except FileNotFoundError:
         rep.add(meta, "missing (the dataset is incomplete: collect did not finish)")
-    except (json.JSONDecodeError, KeyError, TypeError) as exc:
-        rep.add(meta, f"malformed: {exc}")
-    for split in SPLITS:
-        _check_split(root, split, sizes.get(split) if isinstance(sizes, dict) else None, rep)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError) as exc:
+        rep.add(meta, f"malformed: {exc!r}")
+    if not isinstance(sizes, dict):
+        rep.add(meta, f"malformed: sizes must be an object of split: images, got {sizes!r}")
+        sizes = {}
+    # a dataset made with `pourit collect --splits` holds only those splits, and dataset.json says which
+    splits = [s for s in SPLITS if s in sizes] or list(SPLITS)
+    for split in splits:
+        _check_split(root, split, sizes.get(split), rep)
     return rep
 
 

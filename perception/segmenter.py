@@ -14,6 +14,10 @@ Models trained on the pose-guided ROI (``"roi": true`` in their config, see
 :mod:`perception.roi`) need the box: ``predict(rgb, box=...)``, or
 ``predict_with_poses(rgb, K, T_world_cam, source, target)``, which the env calls
 with its estimated poses. Their maps come back in full-frame coordinates.
+
+The model is built and loaded on one thread and predicts behind a fork guard (:mod:`perception.torch_threads`),
+so an env holding one can be built in a parent that then forks (``AsyncVectorEnv``, a fork pool) without hanging
+the children.
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ from perception.methods.loader import make_method
 from perception.models.mit import load_checkpoint
 from perception.result import SegmentationResult
 from perception.roi import Box, crop_roi, liquid_roi, paste_roi
+from perception.torch_threads import fork_guard, single_threaded
 from perception.train_config import TrainConfig
 
 
@@ -51,8 +56,9 @@ class LearnedSegmenter:
         cfg = TrainConfig.from_dict(read_json_file(config_path, "checkpoint config"),
                                     f"checkpoint config {str(config_path)!r}")
         self.method = make_method(cfg)
-        self.model = self.method.build_model()
-        load_checkpoint(self.model, path)
+        with single_threaded():  # building must not start the thread pool a forked child would inherit dead
+            self.model = self.method.build_model()
+            load_checkpoint(self.model, path)
         self.roi = cfg.roi_spec
         self.input_size = cfg.image_size
         self.model.eval()
@@ -71,6 +77,7 @@ class LearnedSegmenter:
                 "or call predict_with_poses(rgb, K, T_world_cam, source, target)"
             )
         x = crop_roi(rgb, box, self.input_size) if box is not None else rgb
+        fork_guard()
         with torch.inference_mode():
             cam, prob = self.method.score_map(self.model, normalise(x)[None], flip=self.flip)
         cam = cam[0].numpy().astype(np.float32)

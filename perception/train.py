@@ -5,6 +5,7 @@
     pourit train --method pourit --no-pos ...                                # Tab. 4 ablations
     pourit train --method afa    ...     # AFA-style baseline (perception/afa.py)
     pourit train --method supervised ... # fully supervised upper bound: reads the train masks
+    pourit train --resume runs/pourit    # continue an interrupted run from its last saved state
 
 The loop is generic: the config's method (a :class:`~perception.methods.base.LearnedMethod`
 named in :mod:`perception.registry`) says which model it trains, its losses for a
@@ -16,7 +17,10 @@ same iteration). The weakly supervised methods read only ``LiquidClassificationD
 (images + labels, never a mask); only a method with ``reads_train_masks`` (``supervised``)
 reads the train masks. Validation mIoU on a fixed subset of ``test_seen`` is logged
 for monitoring, never used for the loss. Deterministic given the seed on one machine
-(fixed thread count, single-process loading, seeded generators).
+(fixed thread count, single-process loading, seeded generators) — and across an interruption:
+every ``save_every`` iterations (and on Ctrl-C) the run writes a resumable state
+(:mod:`perception.train_state`), and ``resume=True`` continues it to the same log and
+byte-identical weights. A folder that already holds a run is refused unless ``overwrite``.
 """
 
 from __future__ import annotations
@@ -37,6 +41,20 @@ from perception.methods.loader import make_method
 from perception.metrics import ConfusionMeter
 from perception.roi import Box, paste_roi
 from perception.train_config import ARCH_KEYS, TrainConfig
+from perception.train_state import (
+    DEFAULT_SAVE_EVERY,
+    RESUME_FILE,
+    TrainingInterrupted,
+    atomic_save,
+    atomic_write_text,
+    capture_rng,
+    check_run_folder,
+    clear_run,
+    config_differences,
+    deferred_sigint,
+    load_resume_state,
+    restore_rng,
+)
 
 __all__ = ["TrainConfig", "PairedBatchSampler", "learning_rate_factor", "load_branch_state", "evaluate_score_maps",
            "train"]
@@ -133,8 +151,27 @@ def evaluate_score_maps(method: LearnedMethod, model: torch.nn.Module, dataset, 
     return meter.report()
 
 
+def _check_same_run(saved: dict, cfg: TrainConfig, run: dict, out: Path) -> None:
+    """Refuse to resume with another config or schedule: the result would be neither run."""
+    diffs = config_differences(saved["config"], cfg)
+    diffs += [f"{k} {saved['run'].get(k)!r} saved, {run[k]!r} now" for k in ("stop_at", "init")
+              if saved["run"].get(k) != run[k]]
+    if diffs:
+        raise ValueError(f"cannot resume {str(out)!r} with different settings: {'; '.join(diffs)} "
+                         "(resume with the saved ones, or start over with --overwrite)")
+
+
+def _skip_batches(it, n: int) -> None:
+    """Advance a fresh DataLoader iterator by ``n`` batches; through the sampler alone where torch allows, so
+    that the skipped images are not loaded (the streams they would draw from are restored afterwards anyway)."""
+    advance = getattr(it, "_next_index", None) or it.__next__
+    for _ in range(n):
+        advance()
+
+
 def train(cfg: TrainConfig, data: str | Path, out: str | Path, progress: bool = True,
-          stop_at: int | None = None, init: str | Path | None = None) -> Path:
+          stop_at: int | None = None, init: str | Path | None = None, *, save_every: int | None = None,
+          resume: bool = False, overwrite: bool = False) -> Path:
     """Train and write ``out/model.pt`` (state dict), ``out/config.json`` and ``out/log.jsonl``.
 
     ``stop_at=N`` ends after N iterations of the full schedule and also writes
@@ -142,10 +179,27 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, progress: bool = 
     from such a state and runs the rest of the schedule — every method branches from the
     same warm-up, which is how the methods' runs share the first ``warmup_iterations``
     without paying for them again. Deterministic either way.
+
+    A folder that already holds a run is refused unless ``overwrite`` (which removes that
+    run's files first). Every ``save_every`` iterations (default
+    :data:`~perception.train_state.DEFAULT_SAVE_EVERY`) and on Ctrl-C the run writes
+    ``out/resume.pt``; ``resume=True`` continues from it (same ``cfg``, ``stop_at`` and
+    ``init`` as saved, or a ValueError naming the differences) to the result the
+    uninterrupted run gives, appending to its log. Ctrl-C raises
+    :class:`~perception.train_state.TrainingInterrupted`, whose message says how to resume.
     """
     out = Path(out)
     if stop_at is not None and not 1 <= stop_at <= cfg.warmup_iterations:
         raise ValueError(f"stop_at must be in [1, warmup_iterations={cfg.warmup_iterations}], got {stop_at!r}")
+    save_every = DEFAULT_SAVE_EVERY if save_every is None else save_every
+    if not isinstance(save_every, int) or save_every < 1:
+        raise ValueError(f"save_every must be an integer >= 1, got {save_every!r}")
+    check_run_folder(out, overwrite, resume)
+    run = {"data": str(data), "stop_at": stop_at, "init": str(Path(init).resolve()) if init is not None else None,
+           "save_every": save_every}
+    saved = load_resume_state(out) if resume else None
+    if saved is not None:
+        _check_same_run(saved, cfg, run, out)
     out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed)
@@ -153,8 +207,10 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, progress: bool = 
     torch.use_deterministic_algorithms(True, warn_only=True)
     method = make_method(cfg)
     model = method.build_model()
-    state = load_branch_state(init, cfg, model) if init is not None else None
-    start = state["step"] if state is not None else 0
+    state = load_branch_state(init, cfg, model) if init is not None and saved is None else None
+    start = saved["start"] if saved is not None else state["step"] if state is not None else 0
+    if saved is not None:
+        model.load_state_dict(saved["model"], strict=True)
     gen = torch.Generator().manual_seed(cfg.seed + 7919 * start)  # a branch draws fresh, seeded batches
     train_gen = torch.Generator().manual_seed(cfg.seed + 1 + 7919 * start)
     augment, roi = Augment(crop=cfg.image_size), cfg.roi_spec
@@ -180,66 +236,119 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, progress: bool = 
     base_lrs = [g["lr"] for g in groups]
     optim = torch.optim.AdamW(groups)
     warm_start = 0  # where the learning-rate warm-up starts: a fresh optimiser warms up again
-    if state is not None:
+    if saved is not None:
+        optim.load_state_dict(saved["optim"])
+        warm_start = saved["warm_start"]
+    elif state is not None:
         if state.get("model_class") == type(model).__name__ and "optim" in state:
             optim.load_state_dict(state["optim"])
         else:
             warm_start = start
     method.to(device)
     end = stop_at if stop_at is not None else cfg.iterations
-    (out / "config.json").write_text(json.dumps(dataclasses.asdict(cfg), indent=2))
-    log = (out / "log.jsonl").open("w")
-    if state is not None:  # the shared warm-up's curve, so the branch's log is the whole run
-        for rec in state.get("log", []):
-            log.write(json.dumps(rec) + "\n")
+    if saved is None:
+        if overwrite:
+            clear_run(out)  # only now, once the data and config have been read without error
+        atomic_write_text(out / "config.json", json.dumps(dataclasses.asdict(cfg), indent=2))
+    # the shared warm-up's curve (so the branch's log is the whole run), or the log up to the saved state:
+    # lines after it are for iterations the resume does again, and would be there twice
+    records: list[dict] = list(saved["log"]) if saved is not None else list(state.get("log", [])) if state else []
+    atomic_write_text(out / "log.jsonl", "".join(json.dumps(rec) + "\n" for rec in records))
+    log = (out / "log.jsonl").open("a")
+    step = saved["step"] if saved is not None else start
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=end - start, desc=f"train {cfg.method}", unit="it", dynamic_ncols=True)
-    step, t0 = start, time.perf_counter()
-    records: list[dict] = list(state.get("log", [])) if state is not None else []
+        bar = tqdm(total=end - start, initial=step - start, desc=f"train {cfg.method}", unit="it",
+                   dynamic_ncols=True)
+    gens = {"sampler": gen, "augment": train_gen,
+            **{f"method.{k}": g for k, g in vars(method).items() if isinstance(g, torch.Generator)}}
+    resumed = None  # the interrupted epoch's iterator, at the saved batch
+    if saved is not None:
+        restore_rng(saved["epoch_rng"], gens)
+        resumed = iter(loader)
+        _skip_batches(resumed, saved["epoch_pos"])
+        epoch_rng, epoch_pos = saved["epoch_rng"], saved["epoch_pos"]
+        restore_rng(saved["rng"], gens)
+    last_saved = saved["step"] if saved is not None else None
+    t0 = time.perf_counter() - (saved["elapsed_s"] if saved is not None else 0.0)
+
+    def save_state() -> None:
+        atomic_save({"kind": "pourit-train-resume/1", "config": dataclasses.asdict(cfg), "run": run,
+                     "step": step, "start": start, "warm_start": warm_start,
+                     "model": model.state_dict(), "optim": optim.state_dict(), "log": records,
+                     "rng": capture_rng(gens), "epoch_rng": epoch_rng, "epoch_pos": epoch_pos,
+                     "elapsed_s": time.perf_counter() - t0}, out / RESUME_FILE)
+
     model.train()
-    while step < end:
-        for batch in loader:
-            if step >= end:
-                break
-            for g, lr in zip(optim.param_groups, base_lrs):
-                g["lr"] = lr * learning_rate_factor(step, cfg, warm_start)
-            batch = {k: v.to(device) if torch.is_tensor(v) else v for k, v in batch.items()}
-            labels = batch["label"]
-            loss, logits, parts = method.losses(model, batch, step)
-            optim.zero_grad(set_to_none=True)
-            loss.backward()
-            optim.step()
-            acc = float(((logits.detach().reshape(-1) > 0) == (labels > 0.5)).float().mean())
-            rec = {
-                "step": step,
-                "loss": float(loss.detach()),
-                **{k: float(v.detach()) for k, v in parts.items()},
-                "acc": acc,
-                "lr_head": optim.param_groups[1]["lr"],
-                "elapsed_s": time.perf_counter() - t0,
-            }
-            step += 1
-            if step % cfg.eval_every == 0 or step == end:
-                rec["val_mIoU"] = evaluate_score_maps(method, model, val_set)["mIoU"]
-                torch.save({k: v.cpu() for k, v in model.state_dict().items()}, out / "model.pt")
-            log.write(json.dumps(rec) + "\n")
-            log.flush()
-            records.append(rec)
+    with deferred_sigint() as interrupt:
+        try:
+            while step < end:
+                if resumed is not None:
+                    it, resumed = resumed, None
+                else:  # the streams the sampler draws this epoch's order from, for a resume within it
+                    epoch_rng, epoch_pos, it = capture_rng(gens), 0, iter(loader)
+                for batch in it:
+                    if step >= end:
+                        break
+                    epoch_pos += 1
+                    for g, lr in zip(optim.param_groups, base_lrs):
+                        g["lr"] = lr * learning_rate_factor(step, cfg, warm_start)
+                    batch = {k: v.to(device) if torch.is_tensor(v) else v for k, v in batch.items()}
+                    labels = batch["label"]
+                    loss, logits, parts = method.losses(model, batch, step)
+                    optim.zero_grad(set_to_none=True)
+                    loss.backward()
+                    optim.step()
+                    acc = float(((logits.detach().reshape(-1) > 0) == (labels > 0.5)).float().mean())
+                    rec = {
+                        "step": step,
+                        "loss": float(loss.detach()),
+                        **{k: float(v.detach()) for k, v in parts.items()},
+                        "acc": acc,
+                        "lr_head": optim.param_groups[1]["lr"],
+                        "elapsed_s": time.perf_counter() - t0,
+                    }
+                    step += 1
+                    if step % cfg.eval_every == 0 or step == end:
+                        rec["val_mIoU"] = evaluate_score_maps(method, model, val_set)["mIoU"]
+                        atomic_save({k: v.cpu() for k, v in model.state_dict().items()}, out / "model.pt")
+                    log.write(json.dumps(rec) + "\n")
+                    log.flush()
+                    records.append(rec)
+                    if bar is not None:
+                        bar.update(1)
+                        shown = {"loss": f"{rec['loss']:.3f}", "acc": f"{acc:.2f}"}
+                        if "val_mIoU" in rec:
+                            shown["val_mIoU"] = f"{rec['val_mIoU']:.1f}"
+                        bar.set_postfix(shown)
+                    if step < end and (step % save_every == 0 or interrupt.requested):
+                        save_state()
+                        last_saved = step
+                    if interrupt.requested and step < end:
+                        raise TrainingInterrupted(_interrupted(out, last_saved, save_every))
+        except TrainingInterrupted:
+            raise
+        except KeyboardInterrupt:  # a second Ctrl-C, mid-iteration: the last periodic state is what there is
+            raise TrainingInterrupted(_interrupted(out, last_saved, save_every)) from None
+        finally:
+            log.close()
             if bar is not None:
-                bar.update(1)
-                shown = {"loss": f"{rec['loss']:.3f}", "acc": f"{acc:.2f}"}
-                if "val_mIoU" in rec:
-                    shown["val_mIoU"] = f"{rec['val_mIoU']:.1f}"
-                bar.set_postfix(shown)
-    if bar is not None:
-        bar.close()
-    log.close()
-    model.cpu()
-    torch.save(model.state_dict(), out / "model.pt")
-    if stop_at is not None:
-        torch.save({"model": model.state_dict(), "optim": optim.state_dict(), "step": step, "log": records,
-                    "model_class": type(model).__name__, "config": dataclasses.asdict(cfg)}, out / "state.pt")
+                bar.close()
+        model.cpu()
+        atomic_save(model.state_dict(), out / "model.pt")
+        if stop_at is not None:
+            atomic_save({"model": model.state_dict(), "optim": optim.state_dict(), "step": step, "log": records,
+                         "model_class": type(model).__name__, "config": dataclasses.asdict(cfg)}, out / "state.pt")
+        (out / RESUME_FILE).unlink(missing_ok=True)  # finished: nothing to resume, and the folder says so
     return out / "model.pt"
+
+
+def _interrupted(out: Path, last_saved: int | None, save_every: int) -> str:
+    """The one line an interrupted training ends with: where its state is and how to go on."""
+    if last_saved is None:
+        return (f"training interrupted before its first saved state (every {save_every} iterations): "
+                f"nothing to resume; start again with `pourit train --overwrite --out {out}`")
+    return (f"training interrupted; state saved at iteration {last_saved} in {str(out / RESUME_FILE)!r}: "
+            f"continue with `pourit train --resume {out}`")

@@ -1,13 +1,22 @@
 """Run a policy over seeded episodes and summarise the results.
 
 Episodes are independent and seeded (seed, seed+1, ...), so they can be spread
-over worker processes, one simulator each; results come back in seed order and
-are identical whatever the number of workers.
+over worker processes, one simulator each, or over Ray tasks on one machine or a
+cluster (:mod:`policies.ray_backend`); results come back in seed order and are
+identical whatever the number of workers or the backend.
+
+Worker processes start by ``forkserver`` (``spawn`` where there is none), not
+``fork``: a process forked from one that has run torch (a learned perception
+stepped here) would inherit torch's thread pool dead and hang
+(:mod:`perception.torch_threads`). So, as with any ``spawn`` start method, a
+script calling :func:`evaluate` with ``workers > 1`` keeps its top-level code
+under ``if __name__ == "__main__":``.
 """
 
 from __future__ import annotations
 
 import math
+import multiprocessing
 import os
 import sys
 import time
@@ -27,6 +36,8 @@ from .failure import CAUSES, FailureTracker
 from .scripted import PoseOnlyPourer, PourerConfig, VisualServoPourer
 
 POLICIES: dict[str, Callable[[], Policy]] = {"pose_only": PoseOnlyPourer, "servo": VisualServoPourer}
+BACKENDS: tuple[str, ...] = ("process", "ray")
+TIMING_FIELDS: tuple[str, ...] = ("wall_time",)  # the only fields of an EpisodeResult that differ between runs
 
 
 @dataclass
@@ -81,7 +92,11 @@ def run_episode(env: gym.Env, policy: Policy, seed: int) -> EpisodeResult:
     )
 
 
-def _run_chunk(args: tuple[str, str, Any, dict, list[int], int]) -> list[EpisodeResult]:
+def run_chunk(args: tuple[str, str, Any, dict, list[int], int]) -> list[EpisodeResult]:
+    """The episodes of ``seeds`` in one fresh env: what a worker process or a Ray task runs.
+
+    ``args``: (env id, policy name, perception, env kwargs, seeds, torch threads).
+    """
     env_id, policy_name, perception, env_kwargs, seeds, threads = args
     env = gym.make(env_id, perception=perception, **env_kwargs)
     if "torch" in sys.modules:  # a learned perception: share the cores between the workers, don't oversubscribe
@@ -91,6 +106,12 @@ def _run_chunk(args: tuple[str, str, Any, dict, list[int], int]) -> list[Episode
         return [run_episode(env, policy, s) for s in seeds]
     finally:
         env.close()
+
+
+def _worker_context() -> multiprocessing.context.BaseContext:
+    """Fresh worker processes (not forks of this one, which may hold a running torch thread pool)."""
+    methods = multiprocessing.get_all_start_methods()
+    return multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
 
 
 def make_policy(name: str, control_hz: float = DEFAULT_CONTROL_HZ) -> Policy:
@@ -110,22 +131,39 @@ def evaluate(
     env_kwargs: dict | None = None,
     progress: Callable[[int], None] | None = None,
     threads: int | None = None,
+    backend: str = "process",
+    address: str | None = None,
 ) -> list[EpisodeResult]:
     """Evaluate ``policy`` (a registered name, or a Policy object when ``workers == 1``).
 
     ``threads``: torch threads per process for a learned perception (default: the
     cores shared out between the workers; with one worker, torch's own default).
+    ``backend``: ``"process"`` (worker processes on this machine) or ``"ray"`` (one
+    Ray task per episode, :mod:`policies.ray_backend`): on a local Ray instance of
+    ``workers`` CPUs, started for this call, or on the cluster at ``address``
+    (``"HOST:6379"``, or ``"auto"``), or on the instance this process already joined.
+    Both give the same records for the same seeds, apart from :data:`TIMING_FIELDS`.
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; expected one of {BACKENDS}")
+    if address is not None and backend != "ray":
+        raise ValueError(f"address {address!r} is for the ray backend, not {backend!r}")
     env_kwargs = env_kwargs or {}
     seeds = list(range(seed, seed + episodes))
     if isinstance(policy, str):
         make_policy(policy)  # fail fast on a bad name
-    elif workers != 1:
-        raise ValueError("a Policy object runs in this process only: pass workers=1 or a registered policy name")
+    elif workers != 1 or backend != "process":
+        raise ValueError(f"a Policy object ({policy!r}) runs in this process only: pass workers=1 with the process "
+                         f"backend (not workers={workers}, backend={backend!r}), or a registered policy name")
+    if backend == "ray":
+        from .ray_backend import run_on_ray  # ray only when asked for
+
+        jobs = [(env_id, policy, perception, env_kwargs, [s], threads or 1) for s in seeds]  # a task per episode
+        return sorted(run_on_ray(run_chunk, jobs, workers, address, progress), key=lambda r: r.seed)
     if workers == 1:
         env = gym.make(env_id, perception=perception, **env_kwargs)
         pol = make_policy(policy, control_hz=env.unwrapped.control_hz) if isinstance(policy, str) else policy
@@ -142,10 +180,10 @@ def evaluate(
         return results
     chunks = [seeds[i::workers] for i in range(workers) if seeds[i::workers]]
     results = []
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    with ProcessPoolExecutor(max_workers=workers, mp_context=_worker_context()) as pool:
         threads = threads or max(1, (os.cpu_count() or 1) // workers)
         jobs = [(env_id, policy, perception, env_kwargs, c, threads) for c in chunks]
-        for chunk in pool.map(_run_chunk, jobs):
+        for chunk in pool.map(run_chunk, jobs):
             results.extend(chunk)
             if progress:
                 progress(len(chunk))

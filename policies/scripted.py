@@ -50,6 +50,9 @@ class PourerConfig:
     position_gain: float = 2.0  # 1/s
     approach_tolerance: float = 0.01  # m
     pre_tilt: float = 0.85  # rad: reached quickly once near the pouring point (no preset source pours before 0.9)
+    pre_tilt_rate: float = 0.6  # rad/s on the way to ``pre_tilt``
+    pre_tilt_distance: float = 0.03  # m from the pouring point (horizontally) where the pre-tilt may start
+    stop_tilt_rate: float = 1.0  # rad/s when setting the source upright
     search_rate: float = 0.14  # rad/s while waiting for the wrist to report flow
     spill_tilt_back: float = 0.5  # rad/s: how fast the source tilts back while the stream would miss
     probe_flow: float = 0.04  # fraction/s held while aiming
@@ -156,9 +159,9 @@ class PoseOnlyPourer:
 
         tilt_rate = 0.0
         if self.phase == "approach":
-            near = np.linalg.norm(error[:2]) < 0.03
+            near = np.linalg.norm(error[:2]) < cfg.pre_tilt_distance
             if near and parsed.tilt < cfg.pre_tilt:
-                tilt_rate = 0.6
+                tilt_rate = cfg.pre_tilt_rate
             if near and parsed.tilt >= cfg.pre_tilt - 0.02 and np.linalg.norm(error) < 3 * cfg.approach_tolerance:
                 self._set_phase("search")
                 self.flow.watch()
@@ -186,7 +189,7 @@ class PoseOnlyPourer:
         if self.phase != "stop" and self.time >= cfg.time_limit:
             self._set_phase("stop")
         if self.phase == "stop":
-            tilt_rate = -1.0
+            tilt_rate = -cfg.stop_tilt_rate
             if parsed.tilt < 0.2:
                 velocity = np.zeros(3)
         self.time += dt

@@ -36,6 +36,7 @@ from __future__ import annotations
 import json
 import math
 import shutil
+import signal
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
@@ -46,7 +47,8 @@ from typing import Any
 import cv2
 import numpy as np
 
-from perception.dataset_format import MASK_DIRS, SPLITS
+from perception.dataset_format import IN_PROGRESS, MASK_DIRS, SPLITS
+from perception.output_files import partial_path, write_text_atomic
 
 from .registration import MAX_EPISODE_STEPS
 from .scene_config import PRESETS, SceneConfig
@@ -66,7 +68,9 @@ _KIND_OFFSET = {"pour": 0, "tap": 1_000_000}
 
 @dataclass(frozen=True)
 class CollectConfig:
-    """What to collect. ``scene`` (a user's scene file) replaces the presets for every split."""
+    """What to collect. ``scene`` (a user's scene file) replaces the presets for every split, ``split_scenes``
+    for one split each (``pourit collect --scene-file-for test_unseen=my.json``); ``splits`` makes only some splits
+    (each split is made exactly as it is in a full dataset: its seeds and draws are its own)."""
 
     sizes: dict[str, int] = field(default_factory=lambda: dict(PAPER_SIZES))
     seed: int = 0
@@ -75,8 +79,17 @@ class CollectConfig:
     frames_per_tap_episode: int = 4
     min_liquid_pixels: int = 15
     scene: SceneConfig | None = None
+    split_scenes: dict[str, SceneConfig] = field(default_factory=dict)
+    splits: tuple[str, ...] = SPLITS
 
     def __post_init__(self) -> None:
+        splits = tuple(self.splits) if isinstance(self.splits, (list, tuple)) else ()
+        if not splits or len(set(splits)) != len(splits) or not set(splits) <= set(SPLITS):
+            raise ValueError(f"splits must be one or more of {list(SPLITS)}, each once, got {self.splits!r}")
+        object.__setattr__(self, "splits", tuple(s for s in SPLITS if s in splits))  # always in the usual order
+        unknown = set(self.split_scenes) - set(SPLITS)
+        if unknown:
+            raise ValueError(f"split_scenes: unknown split(s) {sorted(unknown)}; expected some of {list(SPLITS)}")
         if set(self.sizes) != set(SPLITS):
             raise ValueError(f"sizes must give every split {list(SPLITS)}, got {sorted(self.sizes)}")
         for split, n in self.sizes.items():
@@ -97,6 +110,8 @@ class CollectConfig:
         return cls(**{"sizes": dict(SMALL_SIZES), **changes})
 
     def scene_for(self, split: str) -> SceneConfig:
+        if split in self.split_scenes:
+            return self.split_scenes[split]
         return self.scene if self.scene is not None else PRESETS[SPLIT_SCENES[split]]
 
     def pairs_needed(self, split: str) -> dict[str, int]:
@@ -281,7 +296,7 @@ def _jobs(cfg: CollectConfig, out: Path, split: str, kind: str, start: int, coun
 def _plan(cfg: CollectConfig) -> dict[tuple[str, str], int]:
     """Episodes per (split, kind): the pairs needed over the frames per episode, plus 8 %."""
     plan = {}
-    for split in SPLITS:
+    for split in cfg.splits:
         for kind, n in cfg.pairs_needed(split).items():
             per_ep = cfg.frames_per_episode if kind == "pour" else cfg.frames_per_tap_episode
             plan[(split, kind)] = math.ceil(n * 1.08 / per_ep) if n else 0
@@ -300,21 +315,54 @@ def _remove_pair_files(out: Path, split: str, pair: tuple[dict, dict]) -> None:
             (out / split / folder / name).unlink(missing_ok=True)
 
 
-def _prepare(out: Path, overwrite: bool) -> None:
+def _ours(out: Path) -> list[Path]:
+    """Everything a dataset made in ``out`` (all a later collect may remove)."""
+    return [out / s for s in SPLITS] + [out / "dataset.json", partial_path(out / "dataset.json"),
+                                        out / "contact_sheets", out / IN_PROGRESS]
+
+
+def check_output(out: str | Path, overwrite: bool) -> None:
+    """Refuse, before any work, an ``out`` that :func:`collect` must not write to.
+
+    Overwriting removes only what a dataset made, and only from a folder that a dataset's ``dataset.json`` or
+    marker says is one: a folder of the user's own that happens to hold a ``train/`` is refused, never emptied.
+    """
+    out = Path(out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"output {str(out)!r} exists and is not a directory")
-    ours = [out / s for s in SPLITS] + [out / "dataset.json", out / "contact_sheets"]
+    present = [p for p in _ours(out) if p.exists()]
+    if not present:
+        return
+    if not ((out / "dataset.json").is_file() or (out / IN_PROGRESS).is_file()):
+        raise ValueError(f"output directory {str(out)!r} holds {present[0].name!r} but no dataset.json: it is "
+                         "not a dataset made by `pourit collect`, so it is left alone; choose another --out")
+    if not overwrite:
+        what = "a half-made dataset (an interrupted collect)" if (out / IN_PROGRESS).exists() else "a dataset"
+        raise ValueError(f"output directory {str(out)!r} already holds {what}; pass overwrite (--overwrite)")
+
+
+def _prepare(out: Path, overwrite: bool, cfg: CollectConfig) -> None:
+    """Make ``out`` ready (:func:`check_output` first), marked as a dataset in the making (:data:`IN_PROGRESS`)."""
+    check_output(out, overwrite)
+    ours = _ours(out)
     if any(p.exists() for p in ours):
-        if not overwrite:
-            raise ValueError(f"output directory {str(out)!r} already holds a dataset; pass overwrite (--overwrite)")
+        (out / IN_PROGRESS).write_text("{}\n")  # if the removal is interrupted, the folder is still ours
         for p in ours:
             if p.is_dir():
                 shutil.rmtree(p)
-            elif p.exists():
+            elif p.exists() and p.name != IN_PROGRESS:
                 p.unlink()
-    for split in SPLITS:
+    out.mkdir(parents=True, exist_ok=True)
+    marker = {"splits": list(cfg.splits), "seed": cfg.seed, "note": "collect has not finished: half-made dataset"}
+    (out / IN_PROGRESS).write_text(json.dumps(marker) + "\n")
+    for split in cfg.splits:
         for folder in ("images", "prev", MASK_DIRS[split]):
             (out / split / folder).mkdir(parents=True, exist_ok=True)
+
+
+def _quiet_worker() -> None:
+    """Ctrl-C reaches the whole process group: workers end silently, and the parent reports it in one line."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def collect(
@@ -344,7 +392,7 @@ def collect(
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
     out = Path(out)
     t0 = time.perf_counter()
-    _prepare(out, overwrite)
+    _prepare(out, overwrite, cfg)
     pools: dict[tuple[str, str], list] = {}
     next_index: dict[tuple[str, str], int] = {}
     todo: list[EpisodeJob] = []
@@ -352,7 +400,7 @@ def collect(
         pools[(split, kind)] = []
         todo += _jobs(cfg, out, split, kind, 0, count, driver)
         next_index[(split, kind)] = count
-    pool = ProcessPoolExecutor(max_workers=workers) if workers > 1 else None
+    pool = ProcessPoolExecutor(max_workers=workers, initializer=_quiet_worker) if workers > 1 else None
     episodes = 0
     try:
         for _round in range(20):
@@ -376,12 +424,12 @@ def collect(
             raise RuntimeError("could not collect enough flowing frames after 20 rounds of episodes")
     finally:
         if pool:
-            pool.shutdown()
+            pool.shutdown(cancel_futures=True)  # interrupted: the queued episodes never start
         else:
             close_envs()
 
     summary: dict[str, Any] = {"version": DATASET_VERSION, "seed": cfg.seed, "sizes": {}, "counts": {}}
-    for split in SPLITS:
+    for split in cfg.splits:
         chosen: list[dict] = []
         for kind, n in cfg.pairs_needed(split).items():
             candidates = pools[(split, kind)]
@@ -392,13 +440,12 @@ def collect(
                     chosen.extend(pair)
                 else:
                     _remove_pair_files(out, split, pair)
-        with (out / split / "manifest.jsonl").open("w") as f:
-            for rec in chosen:
-                f.write(json.dumps(rec, sort_keys=True) + "\n")
+        write_text_atomic(out / split / "manifest.jsonl", "".join(json.dumps(rec, sort_keys=True) + "\n"
+                                                                  for rec in chosen))
         summary["sizes"][split] = len(chosen)
         summary["counts"][split] = _counts(chosen)
     summary.update(
-        scenes={s: cfg.scene_for(s).name for s in SPLITS},
+        scenes={s: cfg.scene_for(s).name for s in cfg.splits},
         tap_fraction=cfg.tap_fraction,
         frames_per_episode=cfg.frames_per_episode,
         frames_per_tap_episode=cfg.frames_per_tap_episode,
@@ -408,7 +455,8 @@ def collect(
         generation_seconds=round(time.perf_counter() - t0, 1),
         mask_dirs=MASK_DIRS,
     )
-    (out / "dataset.json").write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
+    write_text_atomic(out / "dataset.json", json.dumps(summary, indent=2, sort_keys=True) + "\n")  # last, whole ...
+    (out / IN_PROGRESS).unlink()  # ... and only then is the dataset finished
     return summary
 
 

@@ -20,7 +20,12 @@ DEFAULT_PHYSICS_HZ = 120.0
 
 def check_action(action) -> np.ndarray:
     """The action as a (4,) float64 array clipped to [-1, 1]; a wrong shape or a non-finite value raises."""
-    action = np.asarray(action, dtype=np.float64)
+    if action is None:  # np.asarray(None, float) is a NaN scalar: say what was passed, not "array(nan)"
+        raise ValueError("action must be a (4,) array of numbers in [-1, 1], got None")
+    try:
+        action = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"action must be a (4,) array of numbers in [-1, 1], got {action!r}") from exc
     if action.shape != (4,):
         raise ValueError(f"action must have shape (4,), got {action.shape}: {action!r}")
     if not np.all(np.isfinite(action)):

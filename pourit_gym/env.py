@@ -147,6 +147,14 @@ class PourEnv(gym.Env):
     * ``target_motion``: the target's peak speeds and path extent (a
       :class:`~pourit_gym.scene_config.TargetMotionSpec` or a dict); default: the scene's.
 
+    ## Copying and pickling
+    ``copy.deepcopy(env)`` and pickling re-create the env from its constructor
+    arguments (the scene as resolved, a deep copy or pickle of a perception
+    object): the copy is a *fresh, un-reset* env with its own PyBullet client,
+    not a snapshot of the episode (a simulator's state cannot be copied whole),
+    so it must be ``reset`` before it steps; ``reset(seed=s)`` on both gives the
+    same episode. Closing one leaves the other alone.
+
     ## Version History
     * v0: initial release; since the honest-benchmark change it draws hidden
       stream physics per episode, the pose stub errs like an estimator of a
@@ -179,9 +187,15 @@ class PourEnv(gym.Env):
             raise ValueError(
                 f"need 1 <= control_hz <= 60 and control_hz < physics_hz <= 2000, got {control_hz}, {physics_hz}"
             )
+        if pose_noise is not None and not isinstance(pose_noise, PoseNoise):
+            raise ValueError(f"pose_noise must be a pourit_gym.pose_stub.PoseNoise or None, got {pose_noise!r}")
         self.perception = make_perception_adapter(perception)  # torch only when a learned model is asked for
         self.motion = motion
         self.scene: SceneConfig = _with_overrides(resolve_scene(scene), stream_physics, target_motion)
+        # what a copy or an unpickled env is rebuilt from (the scene as resolved: a file may not travel with it)
+        self._init_kwargs: dict[str, Any] = dict(
+            motion=motion, scene=self.scene, perception=perception, render_mode=render_mode, pose_noise=pose_noise,
+            n_units=n_units, control_hz=control_hz, physics_hz=physics_hz)
         self.render_mode = render_mode
         self.n_units = n_units
         self.control_hz = float(control_hz)
@@ -226,6 +240,7 @@ class PourEnv(gym.Env):
         * ``"tap"``: ``True``/``False`` — a tap scene: the robot sets the source aside
           and a faucet over the target runs (``True``) or not (``False``).
         """
+        self._require_open("reset()")
         super().reset(seed=seed)
         self.perception.reset()
         rng = self.np_random
@@ -264,6 +279,7 @@ class PourEnv(gym.Env):
         return self._observation(), self._info()
 
     def step(self, action):
+        self._require_open("step()")
         if self._liquid is None:
             raise RuntimeError("call reset() before step()")
         action = check_action(action)
@@ -321,6 +337,7 @@ class PourEnv(gym.Env):
     def render_frame(self, refresh: bool = False) -> Frame:
         """The camera frame at the current time (cached until the next step; ``refresh`` renders it again,
         e.g. after editing the liquid's state by hand)."""
+        self._require_open("render_frame()")
         if self._liquid is None:
             raise RuntimeError("call reset() before render_frame()")
         if self._frame is None or refresh:
@@ -412,3 +429,19 @@ class PourEnv(gym.Env):
         if getattr(self, "sim", None) is not None:
             self.sim.close()
             self.sim = None
+
+    def _require_open(self, call: str) -> None:
+        if self.sim is None:
+            raise gym.error.ClosedEnvironmentError(f"{call} on a closed PourEnv: its simulator is gone after "
+                                                   "close(); make a new env")
+
+    def __reduce__(self):
+        """Pickling and ``copy.deepcopy``: a fresh env from the same constructor arguments (see the class doc)."""
+        return (_rebuild, (type(self), self._init_kwargs, self.spec))
+
+
+def _rebuild(cls: type[PourEnv], kwargs: dict[str, Any], spec: Any) -> PourEnv:
+    """A copied or unpickled env: built anew, with its own simulator, keeping the id it was made with."""
+    env = cls(**kwargs)
+    env.spec = spec
+    return env

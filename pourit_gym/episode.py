@@ -20,11 +20,13 @@ from .camera import Camera
 from .containers import capacity
 from .control import TABLE_HEIGHT, WORKSPACE_HIGH, WORKSPACE_LOW
 from .liquid import Tap
-from .scene_config import BackgroundSpec, ContainerSpec, LiquidSpec, SceneConfig
+from .scene_config import MAX_DISTRACTORS, BackgroundSpec, ContainerSpec, LiquidSpec, SceneConfig
 from .stream_physics import StreamPhysics
 from .target_motion import TargetMotion
 
-N_DISTRACTORS = 4  # distractor bodies built per env; a scene asks for a (min, max) count of them
+# distractor bodies built per env, as many as a scene may ask for (it asks for a (min, max) count of them); the
+# unused ones are parked out of view, and a count <= 4 draws exactly what it drew when only 4 were built
+N_DISTRACTORS = MAX_DISTRACTORS
 RESET_OPTIONS = ("liquid_ml", "tap")
 
 
@@ -162,7 +164,7 @@ class EpisodeSampler:
     def _distractors(self, rng: np.random.Generator) -> tuple[Distractor | None, ...]:
         lo, hi = self.scene.distractors
         rg = self.ranges
-        n = int(rng.integers(lo, min(hi, N_DISTRACTORS) + 1))
+        n = int(rng.integers(lo, hi + 1))
         out: list[Distractor | None] = []
         for i in range(N_DISTRACTORS):
             if i >= n:

@@ -20,7 +20,12 @@ from .pose_stub import PoseEstimate
 
 
 def mask_from_prediction(pred: Any, shape: tuple[int, int]) -> np.ndarray:
-    """Accept a bool/0-1 mask, or anything with a ``mask`` attribute or key."""
+    """The boolean mask in a segmenter's prediction: a mask, or anything with a ``mask`` attribute or key.
+
+    A mask is boolean, or numbers that are all 0 or 1. Anything else raises, naming what came: cast as it is,
+    a probability map or a NaN-filled one would be liquid everywhere it is not exactly 0 (threshold a score map
+    yourself, e.g. ``prob >= 0.5``).
+    """
     if isinstance(pred, dict):
         if "mask" not in pred:
             raise ValueError(f"segmenter returned a dict without a 'mask' key: keys {sorted(pred)}")
@@ -30,6 +35,17 @@ def mask_from_prediction(pred: Any, shape: tuple[int, int]) -> np.ndarray:
     mask = np.asarray(pred)
     if mask.shape != shape:
         raise ValueError(f"segmenter mask has shape {mask.shape}, expected {shape}")
+    if mask.dtype == bool:
+        return mask
+    if not (np.issubdtype(mask.dtype, np.integer) or np.issubdtype(mask.dtype, np.floating)):
+        raise ValueError(f"segmenter mask of shape {mask.shape} has dtype {mask.dtype}: expected bool or 0/1 numbers")
+    binary = (mask == 0) | (mask == 1)
+    if not binary.all():
+        bad = mask[~binary].flat[0].item()
+        raise ValueError(
+            f"segmenter mask of shape {mask.shape} and dtype {mask.dtype} is not binary: it holds {bad!r} "
+            f"({int((~binary).sum())} pixels neither 0 nor 1); return a bool mask, e.g. prob >= 0.5"
+        )
     return mask.astype(bool)
 
 

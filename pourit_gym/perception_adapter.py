@@ -13,7 +13,8 @@ only when asked):
 * :class:`OraclePerception` (``"oracle"``): the simulator's ground-truth liquid mask;
 * :class:`ModelPerception`: a segmenter object — a shipped one by name from
   :mod:`perception.registry` (``"pourit"``, ``"cam"``, ``"afa"``, ``"supervised"``,
-  ``"flow"``) or the user's own, with ``predict(rgb)`` returning a mask (or something
+  ``"flow"``) or the user's own, with ``predict(rgb)`` returning a mask — boolean, or
+  numbers all 0 or 1; a probability or NaN map is an error, not a mask — (or something
   with ``.mask``); if it also has ``predict_with_poses(rgb, K, T_world_cam, source,
   target)``, that is called with the camera and the estimated container poses.
 

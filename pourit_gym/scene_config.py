@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,6 +26,7 @@ ASSETS = Path(__file__).parent / "assets"
 TEXTURES = ASSETS / "textures"
 
 Vec3 = tuple[float, float, float]
+MAX_DISTRACTORS = 8  # distractor bodies each env builds (pourit_gym.episode): a scene may ask for up to this many
 
 
 def _check_unit_range(owner: str, name: str, value: float) -> None:
@@ -32,8 +34,14 @@ def _check_unit_range(owner: str, name: str, value: float) -> None:
         raise ValueError(f"{owner}: {name} must be in [0, 1], got {value!r}")
 
 
+def _check_name(kind: str, name: Any) -> None:
+    """Names key the env's bodies and the dataset's records: a number or an empty name is a mistake, not a name."""
+    if not (isinstance(name, str) and name.strip()):
+        raise ValueError(f"{kind}: name must be a non-empty string, got {name!r}")
+
+
 def _check_color(owner: str, name: str, color: tuple) -> None:
-    if len(color) != 3:
+    if not isinstance(color, (tuple, list)) or len(color) != 3:
         raise ValueError(f"{owner}: {name} must have 3 components (RGB in [0,1]), got {color!r}")
     for c in color:
         _check_unit_range(owner, name, c)
@@ -55,6 +63,7 @@ class LiquidSpec:
     flow_coefficient: float = 0.6
 
     def __post_init__(self) -> None:
+        _check_name("liquid", self.name)
         _check_color(f"liquid {self.name!r}", "color", self.color)
         _check_unit_range(f"liquid {self.name!r}", "opacity", self.opacity)
         if not 0.0 <= self.refraction <= 10.0:
@@ -81,6 +90,7 @@ class ContainerSpec:
     color: Vec3 = (0.85, 0.85, 0.9)
 
     def __post_init__(self) -> None:
+        _check_name("container", self.name)
         who = f"container {self.name!r}"
         prof = np.asarray(self.profile, dtype=float)
         if prof.ndim != 2 or prof.shape[1] != 2 or len(prof) < 2:
@@ -122,6 +132,7 @@ class BackgroundSpec:
     wall_texture: str | None = None
 
     def __post_init__(self) -> None:
+        _check_name("background", self.name)
         _check_color(f"background {self.name!r}", "table_color", self.table_color)
         _check_color(f"background {self.name!r}", "wall_color", self.wall_color)
         for attr in ("table_texture", "wall_texture"):
@@ -169,14 +180,28 @@ class LightingSpec:
 
     def __post_init__(self) -> None:
         for name in ("ambient", "diffuse", "gain"):
-            lo, hi = getattr(self, name)
-            if not 0 <= lo <= hi <= 2:
-                raise ValueError(f"lighting: {name} must be a range 0 <= lo <= hi <= 2, got {(lo, hi)!r}")
+            _check_range("lighting", name, getattr(self, name), 0.0, 2.0)
 
 
-def _check_range(owner: str, name: str, value: tuple, low: float, high: float) -> None:
-    if not (isinstance(value, tuple) and len(value) == 2 and all(isinstance(v, (int, float)) for v in value)):
-        raise ValueError(f"{owner}: {name} must be a [low, high] pair of numbers, got {value!r}")
+def _is_number(v: Any) -> bool:
+    return isinstance(v, numbers.Real) and not isinstance(v, bool)
+
+
+def _check_pair(owner: str, name: str, value: Any, integer: bool = False) -> None:
+    """A [low, high] pair of numbers (or integers), said as such: not "'int' object is not iterable"."""
+    what = "integers" if integer else "numbers"
+    if not isinstance(value, (tuple, list)):
+        raise ValueError(f"{owner}: {name} must be a [low, high] pair of {what}, got {value!r}")
+    if len(value) != 2:
+        raise ValueError(f"{owner}: {name} needs a [low, high] pair of {what}, got {len(value)} value(s): "
+                         f"{list(value)!r}")
+    kind = numbers.Integral if integer else numbers.Real
+    if not all(isinstance(v, kind) and not isinstance(v, bool) for v in value):
+        raise ValueError(f"{owner}: {name} must be a [low, high] pair of {what}, got {list(value)!r}")
+
+
+def _check_range(owner: str, name: str, value: Any, low: float, high: float, integer: bool = False) -> None:
+    _check_pair(owner, name, value, integer)
     lo, hi = value
     if not (np.isfinite(lo) and np.isfinite(hi) and low <= lo <= hi <= high):
         raise ValueError(f"{owner}: {name} must satisfy {low} <= low <= high <= {high}, got {list(value)!r}")
@@ -261,12 +286,8 @@ class SceneConfig:
             names = [x.name for x in items]
             if len(set(names)) != len(names):
                 raise ValueError(f"scene {self.name!r}: duplicate names in {attr}: {names}")
-        lo, hi = self.distractors
-        if not 0 <= lo <= hi <= 8:
-            raise ValueError(f"scene {self.name!r}: distractors must be 0 <= lo <= hi <= 8, got {self.distractors!r}")
-        lo, hi = self.liquid_ml
-        if not 10.0 <= lo <= hi <= 1000.0:
-            raise ValueError(f"scene {self.name!r}: liquid_ml must be within [10, 1000], got {self.liquid_ml!r}")
+        _check_range(f"scene {self.name!r}", "distractors", self.distractors, 0, MAX_DISTRACTORS, integer=True)
+        _check_range(f"scene {self.name!r}", "liquid_ml", self.liquid_ml, 10.0, 1000.0)
 
     def with_camera(self, **changes: Any) -> SceneConfig:
         return dataclasses.replace(self, camera=dataclasses.replace(self.camera, **changes))
@@ -323,6 +344,12 @@ UNSEEN_BACKGROUNDS = (
 SEEN = SceneConfig("seen", SEEN_LIQUIDS, SEEN_SOURCES, SEEN_TARGETS, SEEN_BACKGROUNDS)
 UNSEEN = SceneConfig("unseen", UNSEEN_LIQUIDS, UNSEEN_SOURCES, UNSEEN_TARGETS, UNSEEN_BACKGROUNDS)
 PRESETS: dict[str, SceneConfig] = {"seen": SEEN, "unseen": UNSEEN}
+# Scenes shipped as scene files, by name. "validation" shares no liquid, container or texture with the
+# test splits (and has its own camera pose and jitter): every choice — the pourers' settings, perception's
+# weights and thresholds — is tuned there, never on "seen"/"unseen" (SPEC §7). Use seeds of its own
+# (the README's are 1000–1029), since the hidden stream physics is drawn from the episode seed alone.
+SCENE_FILES: dict[str, Path] = {"validation": ASSETS / "scenes" / "validation.json"}
+SCENE_NAMES = tuple(PRESETS) + tuple(SCENE_FILES)
 
 _LIST_FIELDS = {
     "liquids": LiquidSpec,
@@ -332,16 +359,42 @@ _LIST_FIELDS = {
 }
 
 
+def _is_pair(v: Any) -> bool:
+    return isinstance(v, (list, tuple)) and len(v) == 2 and all(_is_number(x) for x in v)
+
+
+# What a JSON value must look like for a field of each annotation (the dataclasses' own checks then judge its range),
+# so that a wrong type is named by its field instead of surfacing as a TypeError inside a comparison.
+_JSON_TYPES: dict[str, tuple[str, Any]] = {
+    "str": ("a string", lambda v: isinstance(v, str)),
+    "str | None": ("a string or null", lambda v: v is None or isinstance(v, str)),
+    "float": ("a number", _is_number),
+    "int": ("an integer", lambda v: isinstance(v, numbers.Integral) and not isinstance(v, bool)),
+    "Vec3": ("a list of 3 numbers", lambda v: isinstance(v, (list, tuple)) and len(v) == 3
+             and all(_is_number(x) for x in v)),
+    "tuple[float, float]": ("a [low, high] pair of numbers", _is_pair),
+    "tuple[tuple[float, float], ...]": ("a list of [height, radius] pairs of numbers",
+                                        lambda v: isinstance(v, (list, tuple)) and all(_is_pair(x) for x in v)),
+}
+
+
+def _check_json_type(where: str, key: str, value: Any, annotation: Any) -> None:
+    expected = _JSON_TYPES.get(str(annotation))
+    if expected is not None and not expected[1](value):
+        raise ValueError(f"{where}: {key} must be {expected[0]}, got {value!r}")
+
+
 def _kwargs(cls: type, raw: dict, where: str, base_dir: Path) -> dict[str, Any]:
-    """Validate keys against the dataclass and turn JSON lists into tuples."""
+    """Validate keys and value types against the dataclass and turn JSON lists into tuples."""
     if not isinstance(raw, dict):
         raise ValueError(f"{where}: expected an object, got {raw!r}")
-    known = {f.name for f in dataclasses.fields(cls)}
-    unknown = set(raw) - known
+    known = {f.name: f.type for f in dataclasses.fields(cls)}
+    unknown = set(raw) - set(known)
     if unknown:
         raise ValueError(f"{where}: unknown key(s) {sorted(unknown)}; allowed: {sorted(known)}")
     kwargs = {}
     for key, value in raw.items():
+        _check_json_type(where, key, value, known[key])
         if key.endswith("_texture") and value is not None:
             value = str((base_dir / value).resolve()) if not Path(value).is_absolute() else value
         elif isinstance(value, list):
@@ -382,13 +435,14 @@ def scene_from_dict(raw: dict, base_dir: Path | str = ".") -> SceneConfig:
     """
     base_dir = Path(base_dir)
     if not isinstance(raw, dict):
-        raise ValueError(f"scene file must hold a JSON object, got {type(raw).__name__}")
+        raise ValueError(f"a scene must be a JSON object, got {type(raw).__name__}")
     raw = dict(raw)
     base_name = raw.pop("extends", "seen")
-    if base_name not in PRESETS:
+    if not isinstance(base_name, str) or base_name not in PRESETS:
         raise ValueError(f"scene 'extends' must be one of {sorted(PRESETS)}, got {base_name!r}")
     base = PRESETS[base_name]
     changes: dict[str, Any] = {"name": raw.pop("name", f"{base_name}+file")}
+    _check_json_type("scene", "name", changes["name"], "str")
     for key, cls in _LIST_FIELDS.items():
         for mode in (key, f"add_{key}"):
             if mode not in raw:
@@ -408,17 +462,23 @@ def scene_from_dict(raw: dict, base_dir: Path | str = ".") -> SceneConfig:
                                                         "scene stream_physics")
     if "target_motion" in raw:
         changes["target_motion"] = updated_spec(base.target_motion, raw.pop("target_motion"), "scene target_motion")
-    for key in ("distractors", "liquid_ml"):
+    for key, integer in (("distractors", True), ("liquid_ml", False)):
         if key in raw:
-            changes[key] = tuple(raw.pop(key))
+            value = raw.pop(key)
+            _check_pair("scene", key, value, integer)  # the type; SceneConfig checks the range
+            changes[key] = tuple(value)
     if raw:
-        raise ValueError(f"scene file: unknown key(s) {sorted(raw)}")
+        raise ValueError(f"scene: unknown key(s) {sorted(raw)}")
     return dataclasses.replace(base, **changes)
 
 
 def load_scene_file(path: str | Path) -> SceneConfig:
-    """Read a JSON scene file; relative texture paths are relative to the file."""
-    return scene_from_dict(read_json_file(path, "scene file"), Path(path).parent)
+    """Read a JSON scene file; relative texture paths are relative to the file. Every error names the file."""
+    raw = read_json_file(path, "scene file")
+    try:
+        return scene_from_dict(raw, Path(path).parent)
+    except ValueError as exc:
+        raise ValueError(f"scene file {str(path)!r}: {exc}") from None
 
 
 def resolve_scene(scene: str | Path | SceneConfig | dict) -> SceneConfig:
@@ -430,7 +490,10 @@ def resolve_scene(scene: str | Path | SceneConfig | dict) -> SceneConfig:
     if isinstance(scene, (str, Path)):
         if str(scene) in PRESETS:
             return PRESETS[str(scene)]
+        if str(scene) in SCENE_FILES:
+            return load_scene_file(SCENE_FILES[str(scene)])
         if str(scene).endswith(".json") or Path(scene).exists():
             return load_scene_file(scene)
-        raise ValueError(f"unknown scene {str(scene)!r}: use one of {sorted(PRESETS)} or a path to a .json scene file")
+        raise ValueError(f"unknown scene {str(scene)!r}: use one of {sorted(SCENE_NAMES)} "
+                         "or a path to a .json scene file")
     raise ValueError(f"scene must be a preset name, a .json path, a dict or a SceneConfig, got {scene!r}")

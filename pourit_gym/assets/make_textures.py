@@ -44,6 +44,11 @@ def make_all() -> dict[str, np.ndarray]:
     tex["checker"] = np.repeat(np.where(((xx // 16 + yy // 16) % 2) == 0, 0.15, 0.35)[..., None], 3, -1)
     stripes = (xx // 12 % 2).astype(np.float32)
     tex["stripes"] = np.stack([0.9 - 0.3 * stripes, 0.85 - 0.1 * stripes, 0.7 - 0.3 * stripes], -1)
+    # the validation scene's own textures (drawn after the others, so theirs do not change)
+    dots = (((xx % 20) - 10) ** 2 + ((yy % 20) - 10) ** 2 < 20).astype(np.float32)
+    tex["dots"] = np.stack([0.85 - 0.5 * dots, 0.8 - 0.2 * dots, 0.75 + 0.1 * dots], -1)
+    plaid = 0.5 * (np.sin(xx / 5.0) > 0.6) + 0.5 * (np.sin(yy / 7.0) > 0.7) + 0.05 * _noise(rng, 8)
+    tex["plaid"] = np.stack([0.6 - 0.3 * plaid, 0.3 + 0.1 * plaid, 0.25 + 0.2 * plaid], -1)
     return {k: np.clip(v, 0, 1) for k, v in tex.items()}
 
 

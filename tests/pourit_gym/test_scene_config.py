@@ -85,3 +85,21 @@ def test_missing_or_corrupt_scene_file_is_a_clear_error(tmp_path):
 def test_liquid_spec_validates_opacity():
     with pytest.raises(ValueError, match="opacity"):
         LiquidSpec("x", (0.5, 0.5, 0.5), 1.5)
+
+
+def test_the_validation_scene_shares_nothing_with_the_test_splits():
+    """Choices are tuned on "validation" (SPEC §7): no liquid, container, texture or colour-only background of
+    "seen"/"unseen" may appear in it, and its camera differs."""
+    from pourit_gym.scene_config import SCENE_NAMES, resolve_scene
+
+    assert "validation" in SCENE_NAMES
+    val = resolve_scene("validation")
+    for split in ("seen", "unseen"):
+        test = PRESETS[split]
+        for attr in ("liquids", "sources", "targets", "backgrounds"):
+            assert not {x.name for x in getattr(val, attr)} & {x.name for x in getattr(test, attr)}, (split, attr)
+        assert not {x.color for x in val.liquids} & {x.color for x in test.liquids}
+        test_textures = {t for b in test.backgrounds for t in (b.table_texture, b.wall_texture) if t}
+        val_textures = {t for b in val.backgrounds for t in (b.table_texture, b.wall_texture) if t}
+        assert val_textures and not val_textures & test_textures
+        assert val.camera != test.camera
