@@ -43,20 +43,24 @@ from .observation import ParsedObservation
 
 @dataclass
 class PourerConfig:
+    """The pourers' settings. Every default was chosen on the ``"validation"`` scene (seeds 1000–1059), never on
+    the scenes and seeds the README's tables report (SPEC §7); ``benchmarks/pouring_success.py --scene-file
+    validation --seed 1000`` re-runs that check."""
+
     control_hz: float = DEFAULT_CONTROL_HZ  # the env's control rate (``env.unwrapped.control_hz``): rates use it
     clearance: float = 0.08  # m: planned lip height above the target mouth
     exit_speed: float = 0.35  # m/s: the model's nominal exit speed (the episode's own is hidden)
     mouth_fraction: float = 0.7  # estimated mouth radius as a fraction of the estimated half-width
-    position_gain: float = 2.0  # 1/s
+    position_gain: float = 3.5  # 1/s
     approach_tolerance: float = 0.01  # m
     pre_tilt: float = 0.85  # rad: reached quickly once near the pouring point (no preset source pours before 0.9)
-    pre_tilt_rate: float = 0.6  # rad/s on the way to ``pre_tilt``
-    pre_tilt_distance: float = 0.03  # m from the pouring point (horizontally) where the pre-tilt may start
-    stop_tilt_rate: float = 1.0  # rad/s when setting the source upright
+    pre_tilt_rate: float = 1.0  # rad/s on the way to ``pre_tilt``
+    pre_tilt_distance: float = 0.08  # m from the pouring point (horizontally) where the pre-tilt may start
+    stop_tilt_rate: float = 1.2  # rad/s when setting the source upright
     search_rate: float = 0.14  # rad/s while waiting for the wrist to report flow
-    spill_tilt_back: float = 0.5  # rad/s: how fast the source tilts back while the stream would miss
+    spill_tilt_back: float = 0.2  # rad/s: how fast the source tilts back while the stream would miss
     probe_flow: float = 0.04  # fraction/s held while aiming
-    working_flow: float = 0.15  # fraction/s
+    working_flow: float = 0.18  # fraction/s
     probe_time: float = 0.8  # s at the probe flow before ramping up
     probe_time_max: float = 2.5  # s: the servo ramps up by then, aimed or not
     ramp_rate: float = 0.12  # fraction/s per s
@@ -64,7 +68,7 @@ class PourerConfig:
     flow_gain: float = 1.5  # rad/s of tilt rate per fraction/s of flow error
     max_pour_tilt_rate: float = 0.4  # rad/s while regulating the flow
     hold_miss: float = 0.35  # fraction of the mouth radius: a larger predicted miss holds the ramp
-    spill_miss: float = 0.75  # fraction of the mouth radius: a larger predicted miss tilts back
+    spill_miss: float = 1.0  # fraction of the mouth radius: a larger predicted miss tilts back
     stop_anticipation: float = 0.35  # s of flow still to come after the stop decision
     stop_margin: float = 0.03  # fraction poured beyond the request: a short pour fails, a slightly long one does not
     fill_window: int = 5  # wrist readings in the flow estimate the tilt regulates
@@ -77,6 +81,7 @@ class PourerConfig:
     min_weight: float = 0.2  # readings weighted less than this are ignored
     confirm_confidence: float = 0.5  # a reading this confident (in the corridor) holds the search's tilt
     confirm_readings: int = 2  # and this many in a row confirm the flow as the wrist would
+    wrist_confirm_time: float = 1.0  # s: a flow perception confirmed that the wrist has not seen by then was not one
     # the corridor spans what the hidden physics and the pose stub's errors allow: a stream that clung lands below
     # the lip, and the estimated lip itself can be centimetres off along the pour (the source's size error)
     corridor_behind: float = 0.08  # m: a crossing farther behind the estimated lip (toward the source) is not liquid
@@ -105,6 +110,7 @@ class PoseOnlyPourer:
         self.poured = WristFlowEstimator(self.config.stop_window, self.control_dt)  # slower, quieter
         self.setpoint = 0.0  # the flow being held (fraction/s)
         self.correction = np.zeros(2)  # the aim's shift (m): the servo's estimate of the model's bias
+        self.wrist_confirmed = False  # whether the wrist has seen the flow (perception alone may have confirmed it)
         self._predicted: np.ndarray | None = None  # landing the model predicted at the previous step
 
     @property
@@ -117,7 +123,7 @@ class PoseOnlyPourer:
 
     def aimed(self) -> bool:
         """Whether the plan may leave the probe flow (the servo waits for its bias estimate)."""
-        return self.phase_time >= self.config.probe_time
+        return self.wrist_confirmed and self.phase_time >= self.config.probe_time
 
     def sees_stream(self) -> bool:
         """Whether the current reading shows a stream (pose-only: never); the search holds its tilt meanwhile."""
@@ -126,6 +132,9 @@ class PoseOnlyPourer:
     def stream_confirmed(self) -> bool:
         """Whether perception alone has confirmed the flow (pose-only: never; it waits for the wrist)."""
         return False
+
+    def visual_onset_refuted(self) -> None:
+        """The wrist never saw the flow that perception confirmed: it was a false stream (pose-only: never called)."""
 
     # --- the model -------------------------------------------------------------------------
     def predicted_landing(self, observation: ParsedObservation) -> np.ndarray:
@@ -167,9 +176,17 @@ class PoseOnlyPourer:
                 self.flow.watch()
         if self.phase == "search":
             tilt_rate = 0.0 if self.sees_stream() else cfg.search_rate
-            if self.flow.flow_confirmed() or self.stream_confirmed():
+            self.wrist_confirmed = self.flow.flow_confirmed()
+            if self.wrist_confirmed or self.stream_confirmed():
                 self._set_phase("probe")
                 self.setpoint = cfg.probe_flow
+        elif self.phase == "probe" and not self.wrist_confirmed:
+            # perception confirmed the flow: the wrist must agree soon, or it was a false stream
+            self.wrist_confirmed = self.flow.flow_confirmed()
+            if not self.wrist_confirmed and self.phase_time >= cfg.wrist_confirm_time:
+                self.visual_onset_refuted()
+                self._set_phase("search")
+                self.setpoint = 0.0
         if self.phase in ("probe", "pour"):
             if self.phase == "probe" and self.aimed():
                 self._set_phase("pour")
@@ -217,6 +234,7 @@ class VisualServoPourer(PoseOnlyPourer):
         self.bias = LandingBiasEstimator(gain=cfg.bias_gain, gate=cfg.bias_gate)
         self._seen = 0  # consecutive confident readings in the corridor
         self._held: tuple[np.ndarray, float] | None = None  # a reading seen before the flow was confirmed
+        self._trust_visual_onset = True  # until perception confirms a flow the wrist never sees
 
     def _weight(self, observation: ParsedObservation) -> float:
         """The reading's weight: perception's confidence, zero outside the physics corridor or when invalid."""
@@ -226,10 +244,17 @@ class VisualServoPourer(PoseOnlyPourer):
         return observation.distance_confidence * self.corridor_weight(crossing, self._predicted, observation)
 
     def sees_stream(self) -> bool:
-        return self._seen > 0
+        return self._trust_visual_onset and self._seen > 0
+
+    def visual_onset_refuted(self) -> None:
+        """Forget what the false stream taught, and leave the onset to the wrist for the rest of the episode."""
+        self._trust_visual_onset = False
+        self.bias.reset()
+        self.correction = np.zeros(2)
+        self._seen, self._held = 0, None
 
     def stream_confirmed(self) -> bool:
-        return self._seen >= self.config.confirm_readings
+        return self._trust_visual_onset and self._seen >= self.config.confirm_readings
 
     def corridor_weight(self, crossing: np.ndarray, predicted: np.ndarray, observation: ParsedObservation) -> float:
         """1 if ``crossing`` (x, y) is where liquid from the lip can be, else 0."""
@@ -247,9 +272,11 @@ class VisualServoPourer(PoseOnlyPourer):
     def update_correction(self, observation: ParsedObservation) -> None:
         weight = self._weight(observation)
         self._seen = self._seen + 1 if weight >= self.config.confirm_confidence else 0
-        if self.phase == "search" and weight >= self.config.confirm_confidence:
-            # the flow is not confirmed yet: keep the reading, use it once it is (by the next one, or the wrist)
-            self._held = (observation.target_mouth[:2] + observation.distance - self._predicted, weight)
+        if self.phase == "search":
+            # the flow is not confirmed yet: keep a confident reading, use it once it is (by the next one, or the
+            # wrist); a less confident one does not count before then
+            if weight >= self.config.confirm_confidence:
+                self._held = (observation.target_mouth[:2] + observation.distance - self._predicted, weight)
             if not self.stream_confirmed():
                 return
         if self.phase not in ("probe", "pour", "search") or weight < self.config.min_weight:
@@ -270,6 +297,8 @@ class VisualServoPourer(PoseOnlyPourer):
 
     def aimed(self) -> bool:
         cfg = self.config
+        if not self.wrist_confirmed:
+            return False  # a flow only perception has seen may be a false stream: no ramp on it
         if self.phase_time >= cfg.probe_time_max:
             return True  # readings are late or absent: carry on as the open-loop plan
         return self.phase_time >= cfg.probe_time and self.bias.initialized

@@ -30,6 +30,9 @@ class Afa(DenseMethod):
 
     def __init__(self, cfg: TrainConfig) -> None:
         super().__init__(cfg)
+        if not cfg.backbone.startswith("mit"):
+            raise ValueError(f"the AFA-style method learns its affinity from MiT's attention: backbone "
+                             f"{cfg.backbone!r} has none (use mit_b0 or mit_b1)")
         self.par = PixelAdaptiveRefinement()  # no parameters: part of the method, not of the saved model
 
     def to(self, device: torch.device | str) -> Afa:

@@ -8,9 +8,12 @@ from typing import ClassVar
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from perception.models.cnn import DilatedCNN, cnn_s4
 from perception.models.mit import MixVisionTransformer, mit_b0, mit_b1
 
-BACKBONES: dict[str, Callable[..., MixVisionTransformer]] = {"mit_b0": mit_b0, "mit_b1": mit_b1}
+# every backbone: forward_features(x) -> four stage maps, embed_dims their widths
+BACKBONES: dict[str, Callable[..., MixVisionTransformer | DilatedCNN]] = {
+    "mit_b0": mit_b0, "mit_b1": mit_b1, "cnn_s4": cnn_s4}
 POOLINGS = ("max", "topk")
 
 

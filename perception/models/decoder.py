@@ -65,11 +65,14 @@ class DenseLiquidNet(PourItClassifier):
     ) -> None:
         super().__init__(backbone, last_stride, pooling, topk_fraction, third_stride=third_stride)
         self.decoder = LightDecoder(tuple(self.encoder.embed_dims), embed_dim)
-        heads = self.encoder.stages[-1][0].attn.num_heads
+        attention = getattr(self.encoder.stages[-1][0], "attn", None)  # MiT's; a CNN has none
         self.attn_blocks = attn_blocks
-        self.attn_proj = nn.Conv2d(heads * attn_blocks, 1, 1)
+        self.attn_proj = nn.Conv2d(attention.num_heads * attn_blocks, 1, 1) if attention is not None else None
 
     def forward_dense(self, x: Tensor, with_affinity: bool = True) -> DenseOutput:
+        if with_affinity and self.attn_proj is None:
+            raise ValueError(f"the {self.backbone_name!r} backbone has no attention: the affinity head (AFA-style) "
+                             "needs a MiT backbone")
         if with_affinity:
             feats, attns = self.encoder.forward_features(x, return_attn=True)
             a = torch.cat(attns[-self.attn_blocks :], dim=1)  # (B, heads * blocks, N, N): stage 4 has sr = 1
@@ -95,7 +98,9 @@ class DenseLiquidNet(PourItClassifier):
         return prob * (cls > 0.5).to(prob.dtype)[:, None, None], cls
 
     def param_groups(self, lr_backbone: float, lr_head: float, weight_decay: float = 0.01) -> list[dict]:
-        heads = list(self.classifier.parameters()) + list(self.decoder.parameters()) + list(self.attn_proj.parameters())
+        heads = list(self.classifier.parameters()) + list(self.decoder.parameters())
+        if self.attn_proj is not None:
+            heads += list(self.attn_proj.parameters())
         return [
             {"params": list(self.encoder.parameters()), "lr": lr_backbone, "weight_decay": weight_decay,
              "name": "backbone"},

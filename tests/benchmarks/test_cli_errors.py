@@ -92,6 +92,23 @@ def test_ctrl_c_during_collect_with_workers(tmp_path):
     assert (out / IN_PROGRESS).is_file() and not (out / "dataset.json").exists()
 
 
+def test_ctrl_c_during_evaluate_with_workers(tmp_path):
+    """The same for evaluation's worker pool: the workers end silently, the parent says it in one line."""
+    out = tmp_path / "eps.jsonl"
+    code = ("import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+            "from benchmarks.cli import main; sys.exit(main(sys.argv[1:]))")
+    proc = subprocess.Popen([sys.executable, "-c", code, "evaluate", "--policy", "pose_only", "--episodes", "40",
+                             "--workers", "2", "--out", str(out)],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    time.sleep(8.0)  # the workers have started and are inside their first episodes
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and err.strip().splitlines()[-1] == "pourit evaluate: interrupted", err
+    assert list(tmp_path.iterdir()) == []
+
+
 class _FakeWriter:
     """cv2.VideoWriter with only some codecs available."""
 

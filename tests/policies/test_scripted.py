@@ -150,3 +150,27 @@ def test_a_poor_perception_degrades_the_servo_to_the_open_loop_pourer():
     fooled = evaluate("PourIt/PourStatic-v0", VisualServoPourer(), episodes=2, seed=0, perception=_FalseBlobs())
     for a, b in zip(blind, fooled):
         assert b.success == a.success and abs(b.in_target - a.in_target) < 0.05 and abs(b.spilled - a.spilled) < 0.02
+
+
+def test_a_stream_only_perception_sees_is_refuted_by_the_wrist(monkeypatch):
+    """Two confident readings confirm a flow as the wrist would; if the wrist never sees it, it was a false stream:
+    the servo forgets what it taught, searches on, and leaves the onset to the wrist for the rest of the episode."""
+    monkeypatch.setattr(ParsedObservation, "parse", classmethod(lambda cls, parsed: parsed))  # act() on _obs()
+    pol = VisualServoPourer()
+    pol.phase = "search"  # arrived at the pouring point
+    pol.flow.watch()
+    obs = _obs()
+    false_stream = pol.predicted_landing(obs) + np.array([0.0, 0.03]) - obs.target_mouth[:2]
+    for _ in range(6):
+        pol.act(_obs(valid=False))  # the wrist's baseline: the source at rest (fill 0.9 every reading)
+    pol.act(_obs(false_stream))
+    pol.act(_obs(false_stream))
+    assert pol.phase == "probe" and not pol.wrist_confirmed and not pol.aimed()  # no ramp on perception alone
+    pol.act(_obs(false_stream))
+    assert np.linalg.norm(pol.correction) > 0.0  # it did start to aim with it
+    for _ in range(int(round(pol.config.wrist_confirm_time / pol.control_dt))):
+        pol.act(_obs(false_stream))  # the fill never moves
+    assert pol.phase == "search" and pol.correction == pytest.approx([0.0, 0.0]) and not pol.bias.initialized
+    for _ in range(4):
+        pol.act(_obs(false_stream))
+    assert pol.phase == "search" and not pol.sees_stream()  # perception no longer confirms, nor holds the tilt

@@ -1,0 +1,53 @@
+"""The dilated CNN backbone: MiT's contract (four stage maps, embed_dims), stride 4, every method but AFA on it."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from perception.methods.loader import make_method
+from perception.models.classifier import PourItClassifier
+from perception.models.cnn import DilatedCNN, cnn_s4
+from perception.train_config import TrainConfig
+
+
+def test_the_cnn_keeps_stride_4_and_returns_four_stage_maps():
+    net = cnn_s4().eval()
+    feats = net.forward_features(torch.zeros(2, 3, 64, 96))
+    assert [tuple(f.shape) for f in feats] == [(2, c, 16, 24) for c in net.embed_dims]
+    assert sum(p.numel() for p in net.parameters()) < 400_000  # a small net: fast at 30 Hz on a CPU core
+    assert cnn_s4(embed_dims=(8, 8, 16, 16)).embed_dims == (8, 8, 16, 16)  # keywords win
+
+
+def test_bad_cnn_settings_are_named():
+    with pytest.raises(ValueError, match="output stride 4.*got 2"):
+        DilatedCNN(last_stride=2)
+    with pytest.raises(ValueError, match="dilations must be 4 positive integers"):
+        DilatedCNN(dilations=(1, 2, 4))
+    with pytest.raises(ValueError, match="no attention"):
+        cnn_s4().forward_features(torch.zeros(1, 3, 32, 32), return_attn=True)
+
+
+@pytest.mark.parametrize("method", ["pourit", "cam", "supervised"])
+def test_every_method_but_afa_builds_and_steps_on_the_cnn(method):
+    cfg = TrainConfig(method=method, backbone="cnn_s4", third_stride=1, image_size=64, batch_size=2, iterations=2,
+                      warmup_iterations=0)
+    m = make_method(cfg)
+    model = m.build_model()
+    images = torch.randn(4, 3, 64, 64)
+    batch = {"image": images, "label": torch.tensor([1.0, 1.0, 0.0, 0.0]), "pair": torch.tensor([0, 1, 0, 1]),
+             "mask": torch.zeros(4, 64, 64, dtype=torch.long)}
+    model.train()
+    loss, logits, _ = m.losses(model, batch, step=1)
+    loss.backward()
+    assert torch.isfinite(loss) and logits.shape == (4, 1)
+    model.eval()
+    score, prob = m.score_map(model, images[:1])
+    assert score.shape == (1, 64, 64) and prob.shape == (1,)
+
+
+def test_afa_needs_mit_attention():
+    with pytest.raises(ValueError, match="attention.*cnn_s4"):
+        make_method(TrainConfig(method="afa", backbone="cnn_s4", third_stride=1))
+    assert isinstance(make_method(TrainConfig(method="cam", backbone="cnn_s4", third_stride=1)).build_model(),
+                      PourItClassifier)
