@@ -78,7 +78,8 @@ class PourerConfig:
     # the servo's bias filter and what it accepts
     bias_gain: float = 0.35
     bias_gate: float = 0.025  # m
-    min_weight: float = 0.2  # readings weighted less than this are ignored
+    bias_init_readings: int = 2  # the estimate starts from the weighted median of this many readings
+    min_weight: float = 0.5  # readings weighted less than this are ignored (validation: 0.5 beats 0.2 for learned masks)
     confirm_confidence: float = 0.5  # a reading this confident (in the corridor) holds the search's tilt
     confirm_readings: int = 2  # and this many in a row confirm the flow as the wrist would
     wrist_confirm_time: float = 1.0  # s: a flow perception confirmed that the wrist has not seen by then was not one
@@ -231,7 +232,7 @@ class VisualServoPourer(PoseOnlyPourer):
     def reset(self) -> None:
         super().reset()
         cfg = self.config
-        self.bias = LandingBiasEstimator(gain=cfg.bias_gain, gate=cfg.bias_gate)
+        self.bias = LandingBiasEstimator(init_readings=cfg.bias_init_readings, gain=cfg.bias_gain, gate=cfg.bias_gate)
         self._seen = 0  # consecutive confident readings in the corridor
         self._held: tuple[np.ndarray, float] | None = None  # a reading seen before the flow was confirmed
         self._trust_visual_onset = True  # until perception confirms a flow the wrist never sees
