@@ -79,7 +79,7 @@ class PourerConfig:
     bias_gain: float = 0.35
     bias_gate: float = 0.025  # m
     bias_init_readings: int = 2  # the estimate starts from the weighted median of this many readings
-    min_weight: float = 0.5  # readings weighted less than this are ignored (validation: 0.5 beats 0.2 for learned masks)
+    min_weight: float = 0.5  # readings weighted less are ignored (on validation 0.5 beats 0.2 for learned masks)
     confirm_confidence: float = 0.5  # a reading this confident (in the corridor) holds the search's tilt
     confirm_readings: int = 2  # and this many in a row confirm the flow as the wrist would
     wrist_confirm_time: float = 1.0  # s: a flow perception confirmed that the wrist has not seen by then was not one
