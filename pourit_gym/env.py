@@ -247,7 +247,7 @@ class PourEnv(gym.Env):
         ep = self.episode = self.sampler.sample(rng, options)
         self.world.dress(ep)
         self.renderer.start_episode(ep.camera, ep.lighting, self.world.textures, self.world.static_bodies,
-                                    self.world.moving_bodies)
+                                    self.world.moving_bodies, self.world.glass)
         self.target_motion = ep.target_motion
         self.pour_request = ep.pour_request
         self.time = 0.0
@@ -342,8 +342,10 @@ class PourEnv(gym.Env):
             raise RuntimeError("call reset() before render_frame()")
         if self._frame is None or refresh:
             liq = self._liquid
+            in_source = 0.0 if self.episode.tap is not None else liq.n_source * liq.unit_volume  # a tap's supply
+            held = self.world.held_liquid(in_source, liq.n_target * liq.unit_volume)  # is not in the source
             self._frame = self.renderer.render(liq.flying_positions(), liq.radius[liq.fly], self.episode.liquid,
-                                               self.time)
+                                               self.time, held)
         return self._frame
 
     def true_distance(self) -> PlanarOffset:

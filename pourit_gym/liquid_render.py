@@ -10,8 +10,9 @@ and mixed with the liquid's own colour by its opacity, with a specular streak.
 Clear water is therefore visible only as distortion and highlights — the
 non-salient case the paper is about.
 
-The mask holds only liquid in flight (units inside the target are retired and
-the source's content is never drawn), i.e. liquid outside both containers.
+The mask holds only liquid in flight (units inside the target are retired), i.e.
+liquid outside both containers; what the containers hold is drawn by
+:mod:`pourit_gym.contents` and labelled apart.
 """
 
 from __future__ import annotations
@@ -25,23 +26,24 @@ from .scene_config import LiquidSpec
 MAX_GAP = 0.03  # m: consecutive units farther apart are drawn as separate drops
 
 
-def draw_stream(
+def rasterise_stream(
     camera: Camera,
-    scene_depth: np.ndarray,
+    shape: tuple[int, int],
     positions: np.ndarray,
     radii: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Coverage in [0,1] (anti-aliased, occluded) and the visible-liquid bool mask."""
-    h, w = scene_depth.shape
+    """The stream's anti-aliased coverage (H, W) uint8 0-255 and its nearest depth (H, W) float32 (inf: none),
+    before occlusion by the scene."""
+    h, w = shape
     coverage = np.zeros((h, w), np.uint8)
+    depth = np.full((h, w), np.inf, np.float32)
     if positions.shape[0] == 0:
-        return coverage.astype(np.float32), coverage.astype(bool)
+        return coverage, depth
     uv, z = camera.project(positions)
     ok = z > camera.near
     width = np.where(ok, 2.0 * radii * camera.focal / np.where(ok, z, 1.0), 0.0)
     gaps = np.linalg.norm(positions[1:] - positions[:-1], axis=1)
     joined = (gaps < MAX_GAP) & ok[1:] & ok[:-1]
-    depth = np.full((h, w), np.inf, np.float32)
     order = np.argsort(-z)  # far to near: nearer liquid overwrites the depth canvas
     shift = 4
     scale = 1 << shift
@@ -55,9 +57,25 @@ def draw_stream(
         b = (int(pts[i + 1, 0]), int(pts[i + 1, 1])) if i < len(joined) and joined[i] else a
         cv2.line(coverage, a, b, 255, thick, cv2.LINE_AA, shift)
         cv2.line(depth, a, b, float(z[i]), thick, cv2.LINE_8, shift)
+    return coverage, depth
+
+
+def occlude_stream(coverage: np.ndarray, depth: np.ndarray, scene_depth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Coverage in [0,1] where the stream is in front of ``scene_depth``, and the visible-liquid bool mask."""
     visible = depth < scene_depth + 0.003
     cov = coverage.astype(np.float32) / 255.0 * visible
     return cov, (cov >= 0.5)
+
+
+def draw_stream(
+    camera: Camera,
+    scene_depth: np.ndarray,
+    positions: np.ndarray,
+    radii: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Coverage in [0,1] (anti-aliased, occluded) and the visible-liquid bool mask."""
+    coverage, depth = rasterise_stream(camera, scene_depth.shape, positions, radii)
+    return occlude_stream(coverage, depth, scene_depth)
 
 
 def composite_liquid(rgb: np.ndarray, coverage: np.ndarray, liquid: LiquidSpec) -> np.ndarray:

@@ -5,9 +5,11 @@ are rendered (and textured) once per episode; each frame renders only the
 robot and the containers and merges the two layers by depth. The result is the
 image a single TinyRenderer pass over the whole scene gives
 (:meth:`LayeredRenderer.render_single_pass`, which the tests compare against),
-at about half the cost (measured by ``benchmarks/sim_speed.py``). The stream is
-then drawn from the particles' projections and composited
-(:mod:`pourit_gym.liquid_render`).
+at about half the cost (measured by ``benchmarks/sim_speed.py``). Glass containers
+are left out of that pass and rendered alone; the frame is then built back to
+front: the scene, the liquid each container holds (:mod:`pourit_gym.contents`),
+the stream drawn from the particles' projections (:mod:`pourit_gym.liquid_render`),
+and the glass over whatever it is in front of (:mod:`pourit_gym.glass`).
 """
 
 from __future__ import annotations
@@ -19,8 +21,10 @@ import numpy as np
 from .backdrop import PlaneTexture, apply_textures
 from .bullet import Bullet
 from .camera import Camera
+from .contents import CONTENTS_NONE, HeldLiquid, composite_contents, draw_contents
 from .episode import Lighting
-from .liquid_render import composite_liquid, draw_stream
+from .glass import composite_glass
+from .liquid_render import composite_liquid, occlude_stream, rasterise_stream
 from .scene import IDENTITY, PARKED
 from .scene_config import LiquidSpec
 
@@ -32,10 +36,20 @@ class Frame:
     """One camera frame with everything the simulator knows about it."""
 
     rgb: np.ndarray  # (H, W, 3) uint8, liquid composited
-    depth: np.ndarray  # (H, W) float32 metric depth of the scene (liquid not included)
+    depth: np.ndarray  # (H, W) float32 metric depth of the scene, glass included (liquid not included)
     segmentation: np.ndarray  # (H, W) int32 PyBullet body id, -1 background
-    liquid_mask: np.ndarray  # (H, W) bool: visible liquid outside both containers
+    liquid_mask: np.ndarray  # (H, W) bool: visible liquid outside both containers (the stream)
     time: float
+    contents: np.ndarray | None = None  # (H, W) uint8: visible held liquid, pourit_gym.contents.CONTENTS_* labels
+
+    def __post_init__(self) -> None:
+        if self.contents is None:
+            self.contents = np.zeros(self.liquid_mask.shape, np.uint8)
+
+    @property
+    def contents_mask(self) -> np.ndarray:
+        """(H, W) bool: liquid held in either container, visible through glass or the mouth (not the stream)."""
+        return self.contents != CONTENTS_NONE
 
 
 class LayeredRenderer:
@@ -48,12 +62,19 @@ class LayeredRenderer:
         self.textures: list[PlaneTexture] = []
         self.static_bodies: list[int] = []
         self.moving_bodies: list[int] = []
+        self.glass: dict[int, np.ndarray] = {}  # glass bodies among the moving ones -> their tint
         self._static_layer: Layer | None = None
 
     def start_episode(self, camera: Camera, lighting: Lighting, textures: list[PlaneTexture],
-                      static_bodies: list[int], moving_bodies: list[int]) -> None:
+                      static_bodies: list[int], moving_bodies: list[int],
+                      glass: dict[int, np.ndarray] | None = None) -> None:
+        """``glass``: which of ``moving_bodies`` are glass, with their tints (colour in [0, 1])."""
         self.camera, self.lighting, self.textures = camera, lighting, textures
         self.static_bodies, self.moving_bodies = list(static_bodies), list(moving_bodies)
+        self.glass = {b: np.asarray(t, np.float32) for b, t in (glass or {}).items()}
+        unknown = set(self.glass) - set(self.moving_bodies)
+        if unknown:
+            raise ValueError(f"glass bodies {sorted(unknown)} are not among the moving bodies {self.moving_bodies}")
         self._static_layer = None
 
     def _render_without(self, hide: list[int]) -> Layer:
@@ -74,27 +95,55 @@ class LayeredRenderer:
         return np.clip(rgb.astype(np.float32) * self.lighting.gain, 0, 255).astype(np.uint8)
 
     def render_scene(self) -> Layer:
-        """The scene without liquid: the cached static layer merged by depth with the moving bodies."""
+        """The scene without liquid and without glass: the cached static layer merged by depth with the
+        moving bodies that are not glass."""
         if self.camera is None:
             raise RuntimeError("call reset() before rendering")
         if self._static_layer is None:
             rgb, depth, seg = self._render_without(self.moving_bodies)
             self._static_layer = (apply_textures(rgb, seg, self.textures), depth, seg)
         s_rgb, s_depth, s_seg = self._static_layer
-        d_rgb, d_depth, d_seg = self._render_without(self.static_bodies)
+        d_rgb, d_depth, d_seg = self._render_without(self.static_bodies + list(self.glass))
         front = (d_seg >= 0) & (d_depth < s_depth)
         rgb = np.where(front[..., None], d_rgb, s_rgb)
         depth = np.where(front, d_depth, s_depth)
         seg = np.where(front, d_seg, s_seg)
         return self._apply_gain(rgb), depth, seg
 
+    def render_glass(self) -> Layer:
+        """The glass bodies alone (shading, depth, ids); -1 / far elsewhere."""
+        others = [b for b in self.static_bodies + self.moving_bodies if b not in self.glass]
+        return self._render_without(others)
+
     def render_single_pass(self) -> Layer:
-        """The same scene in one TinyRenderer pass (textured, gain applied): the reference for the layers."""
+        """The same scene in one TinyRenderer pass (textured, gain applied, glass drawn opaque): the reference
+        for the layers' depth, ids and every pixel that shows neither glass nor liquid."""
         rgb, depth, seg = self._render_without([])
         return self._apply_gain(apply_textures(rgb, seg, self.textures)), depth, seg
 
-    def render(self, particles: np.ndarray, radii: np.ndarray, liquid: LiquidSpec, time: float) -> Frame:
-        """A frame with the flying ``particles`` (N, 3) of ``radii`` (N,) drawn as ``liquid``."""
+    def render(self, particles: np.ndarray, radii: np.ndarray, liquid: LiquidSpec, time: float,
+               held: tuple[HeldLiquid, ...] = ()) -> Frame:
+        """A frame with the flying ``particles`` (N, 3) of ``radii`` (N,) and the ``held`` liquid, as ``liquid``."""
         rgb, depth, seg = self.render_scene()
-        coverage, mask = draw_stream(self.camera, depth, particles, radii)
-        return Frame(composite_liquid(rgb, coverage, liquid), depth, seg, mask, time)
+        cam = self.camera
+        labels = np.zeros(depth.shape, np.uint8)
+        near = depth.copy()  # the nearest surface so far: the scene, then the contents, then the stream
+        layers = [(h.label, draw_contents(cam, depth, h)) for h in held]
+        layers = [(label, layer) for label, layer in layers if layer is not None]
+        layers.sort(key=lambda item: -float(np.min(item[1].depth)))  # far to near
+        for label, layer in layers:
+            rgb = composite_contents(rgb, layer, liquid)
+            labels[layer.coverage >= 0.5] = label
+            near = np.minimum(near, layer.depth)
+        stream_cov, stream_depth = rasterise_stream(cam, depth.shape, particles, radii)
+        coverage, mask = occlude_stream(stream_cov, stream_depth, near)
+        rgb = composite_liquid(rgb, coverage, liquid)
+        labels[mask] = CONTENTS_NONE  # the stream in front of the contents hides them
+        if self.glass:
+            g_rgb, g_depth, g_seg = self.render_glass()
+            front = (g_seg >= 0) & (g_depth < np.minimum(near, np.where(coverage > 0, stream_depth, np.inf)))
+            rgb = composite_glass(rgb, front, g_rgb, g_depth, g_seg, self.glass)
+            in_front = (g_seg >= 0) & (g_depth < depth)
+            depth = np.where(in_front, g_depth, depth)
+            seg = np.where(in_front, g_seg, seg)
+        return Frame(rgb, depth, seg, mask, time, labels)

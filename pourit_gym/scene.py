@@ -15,6 +15,7 @@ import numpy as np
 from .backdrop import NEUTRAL, PlaneTexture, plane_texture
 from .bullet import Bullet
 from .containers import PourTable, build_pour_table, revolution_mesh
+from .contents import CONTENTS_SOURCE, CONTENTS_TARGET, ContentsShape, HeldLiquid
 from .control import TABLE_HEIGHT
 from .episode import N_DISTRACTORS, Episode
 from .robot import Panda
@@ -25,6 +26,7 @@ WALL_X = -0.48  # the wall's front face, behind the robot
 FAUCET_HEIGHT = 0.3
 PARKED = np.array([0.0, 0.0, -5.0])  # where unused bodies wait, out of every view
 IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
+GLASS_BODY = np.array([0.92, 0.92, 0.92, 1.0])  # glass is rendered white: its pass gives the shading, not the tint
 
 
 class PourScene:
@@ -37,12 +39,19 @@ class PourScene:
         self.robot = Panda(sim, np.array([0.0, 0.0, TABLE_HEIGHT]))
         self.source_bodies: dict[str, int] = {}
         self.target_bodies: dict[str, int] = {}
-        for spec in config.sources:
-            v, f = revolution_mesh(spec, z_offset=-spec.height / 2)
-            self.source_bodies[spec.name] = sim.create_mesh(v, f, np.array([*spec.color, 1.0]))
-        for spec in config.targets:
-            v, f = revolution_mesh(spec, z_offset=0.0)
-            self.target_bodies[spec.name] = sim.create_mesh(v, f, np.array([*spec.color, 1.0]))
+        self.glass_tints: dict[int, np.ndarray] = {}  # every glass container's body -> its tint
+        self.contents_shapes: dict[int, ContentsShape] = {}  # every container's body -> its interior
+        for bodies, specs, z_offset in ((self.source_bodies, config.sources, lambda s: -s.height / 2),
+                                        (self.target_bodies, config.targets, lambda s: 0.0)):
+            for spec in specs:
+                v, f = revolution_mesh(spec, z_offset=z_offset(spec))
+                body = sim.create_mesh(v, f, GLASS_BODY if spec.is_glass else np.array([*spec.color, 1.0]))
+                bodies[spec.name] = body
+                self.contents_shapes[body] = ContentsShape.of(spec, z_offset(spec))
+                if spec.is_glass:
+                    self.glass_tints[body] = np.asarray(spec.color, np.float32)
+        self._source_pose: tuple[np.ndarray, np.ndarray] | None = None  # as last placed (place_containers)
+        self._target_position: np.ndarray | None = None
         self.pour_tables: dict[str, PourTable] = {s.name: build_pour_table(s) for s in config.sources}
         self.faucet = sim.create_cylinder(0.012, FAUCET_HEIGHT, PARKED, np.array([0.55, 0.57, 0.6, 1.0]))
         self.distractors: list[int] = []
@@ -64,6 +73,22 @@ class PourScene:
     @property
     def moving_bodies(self) -> list[int]:
         return [self.robot.body, self.source_body, self.target_body]
+
+    @property
+    def glass(self) -> dict[int, np.ndarray]:
+        """The episode's glass containers (body -> tint), for the renderer."""
+        return {b: self.glass_tints[b] for b in (self.source_body, self.target_body) if b in self.glass_tints}
+
+    def held_liquid(self, source_volume: float, target_volume: float) -> tuple[HeldLiquid, ...]:
+        """What the episode's containers hold (m^3 each), where they were last placed, for the renderer."""
+        if self._source_pose is None or self._target_position is None:
+            raise RuntimeError("place_containers() before held_liquid()")
+        src_pos, src_R = self._source_pose
+        return (
+            HeldLiquid(self.contents_shapes[self.source_body], src_pos, src_R, source_volume, CONTENTS_SOURCE),
+            HeldLiquid(self.contents_shapes[self.target_body], self._target_position, np.eye(3), target_volume,
+                       CONTENTS_TARGET),
+        )
 
     def dress(self, episode: Episode) -> None:
         """Colour and texture the backdrop, place the distractors and the faucet, show the episode's containers."""
@@ -101,3 +126,5 @@ class PourScene:
         src_pos, src_R = self.robot.held_pose()
         self.sim.set_pose(self.source_body, src_pos, matrix_to_quaternion(src_R))
         self.sim.set_pose(self.target_body, target_position, IDENTITY)
+        self._source_pose = (np.array(src_pos, float), np.array(src_R, float))
+        self._target_position = np.array(target_position, float)

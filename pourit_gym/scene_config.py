@@ -26,6 +26,7 @@ ASSETS = Path(__file__).parent / "assets"
 TEXTURES = ASSETS / "textures"
 
 Vec3 = tuple[float, float, float]
+MATERIALS = ("opaque", "glass")  # what a container is made of (ContainerSpec.material)
 MAX_DISTRACTORS = 8  # distractor bodies each env builds (pourit_gym.episode): a scene may ask for up to this many
 
 
@@ -82,12 +83,17 @@ class ContainerSpec:
     increasing from 0 (the bottom) to the mouth. Every shape the package knows —
     cup, glass, bottle with a neck, bowl — is a profile, so pour rate, capacity,
     mesh and rim collisions all come from the same numbers.
+
+    ``material`` is ``"opaque"`` (painted in ``color``) or ``"glass"``: the camera then sees the background and the
+    liquid inside through the walls, displaced and tinted by ``color``, with dark silhouette edges and a specular
+    highlight (:mod:`pourit_gym.glass`).
     """
 
     name: str
     profile: tuple[tuple[float, float], ...]
     wall: float = 0.004
     color: Vec3 = (0.85, 0.85, 0.9)
+    material: str = "opaque"
 
     def __post_init__(self) -> None:
         _check_name("container", self.name)
@@ -102,6 +108,12 @@ class ContainerSpec:
         if not 0.001 <= self.wall <= 0.02:
             raise ValueError(f"{who}: wall must be in [0.001, 0.02] m, got {self.wall!r}")
         _check_color(who, "color", self.color)
+        if self.material not in MATERIALS:
+            raise ValueError(f"{who}: material must be one of {list(MATERIALS)}, got {self.material!r}")
+
+    @property
+    def is_glass(self) -> bool:
+        return self.material == "glass"
 
     @property
     def height(self) -> float:
@@ -311,22 +323,22 @@ UNSEEN_LIQUIDS = (
 # Source containers: held by the gripper (outer diameter < 8 cm, the Panda's max opening).
 SEEN_SOURCES = (
     ContainerSpec("mug", ((0.0, 0.034), (0.1, 0.036)), color=(0.9, 0.9, 0.92)),
-    ContainerSpec("tall_glass", ((0.0, 0.028), (0.13, 0.035)), color=(0.7, 0.8, 0.85)),
+    ContainerSpec("tall_glass", ((0.0, 0.028), (0.13, 0.035)), color=(0.8, 0.9, 0.92), material="glass"),
     ContainerSpec("bottle", ((0.0, 0.035), (0.09, 0.035), (0.115, 0.02), (0.14, 0.017)), color=(0.3, 0.55, 0.4)),
 )
 UNSEEN_SOURCES = (
     ContainerSpec("jar", ((0.0, 0.038), (0.09, 0.038)), color=(0.85, 0.75, 0.55)),
     ContainerSpec("flask", ((0.0, 0.037), (0.07, 0.03), (0.12, 0.022)), color=(0.6, 0.6, 0.75)),
-    ContainerSpec("carafe", ((0.0, 0.03), (0.06, 0.037), (0.12, 0.03)), color=(0.8, 0.45, 0.35)),
+    ContainerSpec("carafe", ((0.0, 0.03), (0.06, 0.037), (0.12, 0.03)), color=(0.95, 0.8, 0.6), material="glass"),
 )
 # Target containers: on the table or held by a person; mouths from narrow (vase) to wide (bowl).
 SEEN_TARGETS = (
     ContainerSpec("cup", ((0.0, 0.04), (0.09, 0.046)), color=(0.95, 0.95, 0.95)),
     ContainerSpec("bowl", ((0.0, 0.035), (0.03, 0.055), (0.065, 0.068)), color=(0.8, 0.3, 0.25)),
-    ContainerSpec("vase", ((0.0, 0.045), (0.08, 0.048), (0.12, 0.036)), color=(0.3, 0.45, 0.75)),
+    ContainerSpec("vase", ((0.0, 0.045), (0.08, 0.048), (0.12, 0.036)), color=(0.55, 0.7, 0.95), material="glass"),
 )
 UNSEEN_TARGETS = (
-    ContainerSpec("beaker", ((0.0, 0.042), (0.11, 0.042)), color=(0.75, 0.85, 0.8)),
+    ContainerSpec("beaker", ((0.0, 0.042), (0.11, 0.042)), color=(0.85, 0.95, 0.9), material="glass"),
     ContainerSpec("pot", ((0.0, 0.055), (0.08, 0.058)), color=(0.35, 0.35, 0.38)),
     ContainerSpec("teapot_body", ((0.0, 0.05), (0.06, 0.06), (0.1, 0.038)), color=(0.9, 0.8, 0.5)),
 )

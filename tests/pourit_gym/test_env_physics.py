@@ -1,5 +1,6 @@
 """Behaviour of the simulated pour: conservation, aiming, masks, determinism, isolation."""
 
+import cv2
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -144,8 +145,10 @@ def test_empty_source_replays_the_same_trajectory_without_liquid():
         e = env.render_frame()
         assert info["poured"] == 0.0 and not e.liquid_mask.any()
         np.testing.assert_array_equal(e.segmentation, f.segmentation)  # same robot pose, same scene
-        dry = ~(f.liquid_mask | (np.abs(f.rgb.astype(int) - e.rgb.astype(int)).max(-1) > 0))
-        assert dry.mean() > 0.97  # only the stream's pixels differ
+        assert not e.contents_mask.any()  # an empty source holds nothing, and nothing reached the target
+        differ = np.abs(f.rgb.astype(int) - e.rgb.astype(int)).max(-1) > 0
+        wet = cv2.dilate((f.liquid_mask | f.contents_mask).astype(np.uint8), np.ones((7, 7), np.uint8)) > 0
+        assert (differ & ~wet).mean() < 0.003  # only the liquid's pixels (stream and contents) differ
         wet_frames += f.liquid_mask.any()
     assert wet_frames > 5
     env.close()

@@ -2,6 +2,7 @@
 
 import dataclasses
 
+import cv2
 import numpy as np
 import pytest
 
@@ -23,14 +24,30 @@ def _mid_pour(scene, seed=2):
     raise AssertionError("no stream")
 
 
-def test_layered_render_equals_a_single_full_render():
-    env = _mid_pour(UNSEEN)
+def _opaque(scene):
+    def paint(specs):
+        return tuple(dataclasses.replace(c, material="opaque") for c in specs)
+
+    return dataclasses.replace(scene, sources=paint(scene.sources), targets=paint(scene.targets))
+
+
+@pytest.mark.parametrize("glass", [False, True])
+def test_layered_render_equals_a_single_full_render(glass):
+    """Every pixel that shows neither liquid nor glass is the single TinyRenderer pass's, and so are depth and ids
+    (glass included: the segmentation still says where a glass container is)."""
+    env = _mid_pour(UNSEEN if glass else _opaque(UNSEEN))
+    assert bool(env.renderer.glass) == glass
     frame = env.render_frame()
     full, depth, seg = env.renderer.render_single_pass()  # one TinyRenderer pass over the whole scene
     np.testing.assert_array_equal(seg, frame.segmentation)
     np.testing.assert_allclose(depth, frame.depth, rtol=1e-6)
-    dry = frame.rgb[~(frame.liquid_mask | (_coverage(env) > 0))]
-    np.testing.assert_array_equal(full[~(frame.liquid_mask | (_coverage(env) > 0))], dry)
+    wet = frame.liquid_mask | (_coverage(env) > 0) | frame.contents_mask
+    wet = cv2.dilate(wet.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+    see_through = np.isin(frame.segmentation, list(env.renderer.glass))
+    see_through = cv2.dilate(see_through.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+    dry = ~(wet | see_through)
+    assert dry.mean() > 0.8
+    np.testing.assert_array_equal(full[dry], frame.rgb[dry])
     env.close()
 
 
