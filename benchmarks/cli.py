@@ -4,7 +4,7 @@
     pourit evaluate --policy servo --perception oracle --scene linear --episodes 20
     pourit demo --video pour.mp4  # one episode as a video with the liquid mask and lifted stream
     pourit speed                  # simulator speed (benchmarks/sim_speed.py)
-    pourit collect --out data/pourit_sim   # the PourIt! sim dataset (train / test_seen / test_unseen)
+    pourit collect --out data/pourit_sim   # the PourIt! sim dataset (train / test_seen / test_unseen / validation)
     pourit dataset check data/pourit_sim   # verify it; `pourit dataset sheet DIR` for contact sheets
 
 User mistakes (unknown policy, bad scene file, bad value, an output path that
@@ -175,7 +175,8 @@ def cmd_collect(args: argparse.Namespace) -> int:
     if args.small:
         cfg = CollectConfig.small(**kw)
     else:
-        sizes = {"train": args.train, "test_seen": args.test_seen, "test_unseen": args.test_unseen}
+        sizes = {"train": args.train, "test_seen": args.test_seen, "test_unseen": args.test_unseen,
+                 "validation": args.validation}
         cfg = CollectConfig(sizes=sizes, **kw)
     with _progress(planned_episodes(cfg), "collect") as bar:
         summary = collect(args.out, cfg, driver=PoseOnlyPourer, workers=args.workers, progress=bar.update,
@@ -328,10 +329,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("data/pourit_sim"), help="output directory")
     p.add_argument("--seed", type=int, default=0, help="dataset seed (episode seeds derive from it)")
     p.add_argument("--workers", type=int, default=2, help="worker processes (the result does not depend on it)")
-    p.add_argument("--small", action="store_true", help="tiny preset (24/8/8 images) for tests, in seconds")
+    p.add_argument("--small", action="store_true", help="tiny preset (24/8/8/8 images) for tests, in seconds")
     p.add_argument("--train", type=int, default=PAPER_SIZES["train"], help="train images (even)")
     p.add_argument("--test-seen", type=int, default=PAPER_SIZES["test_seen"], help="test_seen images (even)")
     p.add_argument("--test-unseen", type=int, default=PAPER_SIZES["test_unseen"], help="test_unseen images (even)")
+    p.add_argument("--validation", type=int, default=PAPER_SIZES["validation"],
+                   help="validation images (even; the validation scene, for tuning and checkpoint selection)")
     p.add_argument("--tap-fraction", type=float, default=0.17, help="fraction of each split from tap scenes")
     p.add_argument("--frames-per-episode", type=int, default=6, help="pairs sampled per pouring episode")
     p.add_argument("--min-liquid-pixels", type=int, default=15, help="stream pixels for a frame to count as flowing")

@@ -31,7 +31,8 @@ from perception.output_files import check_writable, write_text_atomic
 from perception.registry import PERCEPTIONS
 from perception.segmenter import LearnedSegmenter
 
-SPLITS = ("test_seen", "test_unseen")
+SPLITS = ("test_seen", "test_unseen")  # the table's columns by default
+SCORED_SPLITS = (*SPLITS, "validation")  # validation: where choices are made, scored on request
 LABELS = {**PERCEPTIONS, "no_pos": "PourIt! without L_pos (Tab. 4)", "no_neg": "PourIt! without L_neg (Tab. 4)",
           "pourit_w1": "PourIt! with the paper's contrast weight 1"}
 DEFAULT_METHODS = ("supervised", "pourit", "afa", "cam", "flow")  # the paper's Tab. 1 order
@@ -92,8 +93,8 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--methods", nargs="+", default=list(DEFAULT_METHODS),
                         help=f"methods (rows): {', '.join(PERCEPTIONS)}, or a NAME given by --checkpoint "
                              f"(default: {' '.join(DEFAULT_METHODS)}; all listed below)")
-    parser.add_argument("--split", nargs="+", choices=SPLITS, default=list(SPLITS), dest="splits",
-                        help=f"test split(s) to score (columns; default: {' '.join(SPLITS)})")
+    parser.add_argument("--split", nargs="+", choices=SCORED_SPLITS, default=list(SPLITS), dest="splits",
+                        help=f"split(s) to score (columns; default: {' '.join(SPLITS)}; 'validation' for tuning)")
     parser.add_argument(
         "--checkpoint",
         action="append",
@@ -109,7 +110,7 @@ def main(argv: list[str] | None = None) -> dict:
     if bad:
         parser.error(f"--checkpoint wants NAME=PATH, got {bad[0]!r}")
     checkpoints = dict(c.split("=", 1) for c in args.checkpoint)
-    splits = [s for s in SPLITS if s in args.splits]
+    splits = [s for s in SCORED_SPLITS if s in args.splits]
     unknown = [m for m in args.methods if m not in checkpoints and m not in PERCEPTIONS]
     if unknown:  # before any model is built or any image read
         parser.error(f"unknown method {unknown[0]!r}; expected one of {sorted(PERCEPTIONS)} or a NAME given by "

@@ -51,18 +51,18 @@ from perception.dataset_format import IN_PROGRESS, MASK_DIRS, SPLITS
 from perception.output_files import partial_path, write_text_atomic
 
 from .registration import MAX_EPISODE_STEPS
-from .scene_config import PRESETS, SceneConfig
+from .scene_config import SceneConfig, resolve_scene
 from .target_motion import MOTION_MODES
 
 DATASET_VERSION = 1
-PAPER_SIZES = {"train": 3354, "test_seen": 374, "test_unseen": 336}
-SMALL_SIZES = {"train": 24, "test_seen": 8, "test_unseen": 8}
-SPLIT_SCENES = {"train": "seen", "test_seen": "seen", "test_unseen": "unseen"}
+PAPER_SIZES = {"train": 3354, "test_seen": 374, "test_unseen": 336, "validation": 240}  # validation: not in the paper
+SMALL_SIZES = {"train": 24, "test_seen": 8, "test_unseen": 8, "validation": 8}
+SPLIT_SCENES = {"train": "seen", "test_seen": "seen", "test_unseen": "unseen", "validation": "validation"}
 TAP_STEPS = 40  # a tap runs for ~50 steps; its stream is steady from the first step
 TILT_MIN = 0.5  # rad: frames are recorded only while the source is tilted
 # Disjoint episode-seed ranges: train and test_seen share the scene preset, never a seed.
 _SEED_STRIDE = 10_000_000
-_SPLIT_OFFSET = {"train": 0, "test_seen": 2_000_000, "test_unseen": 4_000_000}
+_SPLIT_OFFSET = {"train": 0, "test_seen": 2_000_000, "test_unseen": 4_000_000, "validation": 6_000_000}
 _KIND_OFFSET = {"pour": 0, "tap": 1_000_000}
 
 
@@ -106,13 +106,13 @@ class CollectConfig:
 
     @classmethod
     def small(cls, **changes: Any) -> CollectConfig:
-        """A tiny dataset (24/8/8 images, a few episodes) for tests and smoke runs, in seconds."""
+        """A tiny dataset (24/8/8/8 images: train, test_seen, test_unseen, validation; a few episodes) for tests and smoke runs, in seconds."""
         return cls(**{"sizes": dict(SMALL_SIZES), **changes})
 
     def scene_for(self, split: str) -> SceneConfig:
         if split in self.split_scenes:
             return self.split_scenes[split]
-        return self.scene if self.scene is not None else PRESETS[SPLIT_SCENES[split]]
+        return self.scene if self.scene is not None else resolve_scene(SPLIT_SCENES[split])
 
     def pairs_needed(self, split: str) -> dict[str, int]:
         n_pairs = self.sizes[split] // 2

@@ -29,7 +29,7 @@ def pytest_collection_modifyitems(config, items):
 
 @pytest.fixture(scope="session")
 def small_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The ``--small`` dataset (24/8/8 images), collected with 2 workers. Read-only: copy it to break it."""
+    """The ``--small`` dataset (24/8/8/8 images), collected with 2 workers. Read-only: copy it to break it."""
     return make_small_dataset(tmp_path_factory.mktemp("small_w2"), workers=2)
 
 

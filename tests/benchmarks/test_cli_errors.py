@@ -78,7 +78,7 @@ def test_ctrl_c_during_collect_with_workers(tmp_path):
     code = ("import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
             "from benchmarks.cli import main; sys.exit(main(sys.argv[1:]))")
     proc = subprocess.Popen([sys.executable, "-c", code, "collect", "--out", str(out), "--workers", "2",
-                             "--train", "40", "--test-seen", "40", "--test-unseen", "40"],
+                             "--train", "40", "--test-seen", "40", "--test-unseen", "40", "--validation", "40"],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
     deadline = time.time() + 60

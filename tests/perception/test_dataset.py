@@ -119,7 +119,7 @@ def test_normalisation_round_trip():
 def test_check_passes_on_a_good_dataset_and_cli_exit_codes(ds, capsys):
     rep = check_dataset(ds)
     assert rep.ok, rep.format()
-    assert rep.sizes == {"train": 24, "test_seen": 8, "test_unseen": 8}
+    assert rep.sizes == {"train": 24, "test_seen": 8, "test_unseen": 8, "validation": 8}
     assert main(["dataset", "check", str(ds)]) == 0
     assert "OK" in capsys.readouterr().out
     assert main(["dataset", "check", str(ds / "nope")]) == 2
@@ -171,7 +171,7 @@ def test_check_catches_imbalance_broken_pairs_and_stray_files(copy):
 
 def test_contact_sheets(ds, tmp_path, capsys):
     paths = contact_sheets(ds, out=tmp_path, n=8)
-    assert [p.name for p in paths] == ["train.png", "test_seen.png", "test_unseen.png"]
+    assert [p.name for p in paths] == ["train.png", "test_seen.png", "test_unseen.png", "validation.png"]
     sheet = cv2.imread(str(paths[0]))
     assert sheet.shape == (256, 8 * 256, 3)
     assert (sheet == (255, 0, 255)).all(-1).any()  # mask outlines drawn

@@ -34,7 +34,7 @@ def test_same_seed_gives_byte_identical_datasets_with_one_or_two_workers(ds, tmp
     assert a.keys() == b.keys() and len(a) > 100
     assert [k for k in a if a[k] != b[k]] == []
     other = tmp_path_factory.mktemp("seed1")
-    collect(other, CollectConfig(sizes={"train": 4, "test_seen": 2, "test_unseen": 2}, seed=1), driver=PoseOnlyPourer)
+    collect(other, CollectConfig(sizes={"train": 4, "test_seen": 2, "test_unseen": 2, "validation": 2}, seed=1), driver=PoseOnlyPourer)
     seeds0 = {r["episode_seed"] for r in read_manifest(ds / "train")}
     assert seeds0.isdisjoint(r["episode_seed"] for r in read_manifest(other / "train"))
 
@@ -100,9 +100,9 @@ def test_collect_cli_with_a_scene_file_and_errors(tmp_path, capsys):
                                                                  "opacity": 0.8}]}))
     out = tmp_path / "ds"
     argv = ["collect", "--out", str(out), "--scene-file", str(scene), "--train", "4", "--test-seen", "2",
-            "--test-unseen", "2", "--tap-fraction", "0", "--workers", "1"]
+            "--test-unseen", "2", "--validation", "2", "--tap-fraction", "0", "--workers", "1"]
     assert main(argv) == 0
-    assert "train 4, test_seen 2, test_unseen 2" in capsys.readouterr().out
+    assert "train 4, test_seen 2, test_unseen 2, validation 2" in capsys.readouterr().out
     for split in SPLITS:
         assert {r["liquid"] for r in read_manifest(out / split)} == {"orange_juice"}
     assert main(argv) == 2  # refuses to overwrite without --overwrite

@@ -15,7 +15,7 @@ from perception.dataset_tools import check_dataset
 from policies import PoseOnlyPourer
 from pourit_gym.collect import CollectConfig, collect
 
-TINY = ["--train", "2", "--test-seen", "2", "--test-unseen", "2", "--tap-fraction", "0", "--workers", "1"]
+TINY = ["--train", "2", "--test-seen", "2", "--test-unseen", "2", "--validation", "2", "--tap-fraction", "0", "--workers", "1"]
 
 
 def test_overwrite_never_empties_a_folder_that_is_not_a_dataset(tmp_path, capsys):
@@ -34,7 +34,7 @@ def _interrupted_collect(out: Path, monkeypatch) -> None:
 
     monkeypatch.setattr(collect_module, "run_job", ctrl_c)
     with pytest.raises(KeyboardInterrupt):
-        collect(out, CollectConfig(sizes={"train": 2, "test_seen": 2, "test_unseen": 2}, tap_fraction=0.0),
+        collect(out, CollectConfig(sizes={"train": 2, "test_seen": 2, "test_unseen": 2, "validation": 2}, tap_fraction=0.0),
                 driver=PoseOnlyPourer)
     monkeypatch.undo()
 
@@ -75,5 +75,5 @@ def test_collect_makes_chosen_splits_with_a_scene_per_split(small_dataset, tmp_p
             assert (out / "test_seen" / path.relative_to(small_dataset / "test_seen")).read_bytes() == \
                 path.read_bytes(), path
     assert main(["dataset", "check", str(out)]) == 0
-    assert main(["collect", "--out", str(tmp_path / "x"), "--scene-file-for", "validation=a.json", *TINY]) == 2
-    assert "validation" in capsys.readouterr().err
+    assert main(["collect", "--out", str(tmp_path / "x"), "--scene-file-for", "valid=a.json", *TINY]) == 2
+    assert "valid" in capsys.readouterr().err
