@@ -106,7 +106,7 @@ class CollectConfig:
 
     @classmethod
     def small(cls, **changes: Any) -> CollectConfig:
-        """A tiny dataset (24/8/8/8 images: train, test_seen, test_unseen, validation; a few episodes) for tests and smoke runs, in seconds."""
+        """A tiny dataset (24/8/8/8 images: train, test_seen, test_unseen, validation) for tests and smoke runs."""
         return cls(**{"sizes": dict(SMALL_SIZES), **changes})
 
     def scene_for(self, split: str) -> SceneConfig:

@@ -34,7 +34,8 @@ def test_same_seed_gives_byte_identical_datasets_with_one_or_two_workers(ds, tmp
     assert a.keys() == b.keys() and len(a) > 100
     assert [k for k in a if a[k] != b[k]] == []
     other = tmp_path_factory.mktemp("seed1")
-    collect(other, CollectConfig(sizes={"train": 4, "test_seen": 2, "test_unseen": 2, "validation": 2}, seed=1), driver=PoseOnlyPourer)
+    sizes = {"train": 4, "test_seen": 2, "test_unseen": 2, "validation": 2}
+    collect(other, CollectConfig(sizes=sizes, seed=1), driver=PoseOnlyPourer)
     seeds0 = {r["episode_seed"] for r in read_manifest(ds / "train")}
     assert seeds0.isdisjoint(r["episode_seed"] for r in read_manifest(other / "train"))
 

@@ -15,7 +15,8 @@ from perception.dataset_tools import check_dataset
 from policies import PoseOnlyPourer
 from pourit_gym.collect import CollectConfig, collect
 
-TINY = ["--train", "2", "--test-seen", "2", "--test-unseen", "2", "--validation", "2", "--tap-fraction", "0", "--workers", "1"]
+TINY = ["--train", "2", "--test-seen", "2", "--test-unseen", "2", "--validation", "2", "--tap-fraction", "0",
+        "--workers", "1"]
 
 
 def test_overwrite_never_empties_a_folder_that_is_not_a_dataset(tmp_path, capsys):
@@ -34,7 +35,8 @@ def _interrupted_collect(out: Path, monkeypatch) -> None:
 
     monkeypatch.setattr(collect_module, "run_job", ctrl_c)
     with pytest.raises(KeyboardInterrupt):
-        collect(out, CollectConfig(sizes={"train": 2, "test_seen": 2, "test_unseen": 2, "validation": 2}, tap_fraction=0.0),
+        collect(out, CollectConfig(sizes={"train": 2, "test_seen": 2, "test_unseen": 2, "validation": 2},
+                                   tap_fraction=0.0),
                 driver=PoseOnlyPourer)
     monkeypatch.undo()
 
