@@ -236,6 +236,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         threads=args.threads,
         device=args.device,
         contrast_weight=args.contrast_weight,
+        teacher_checkpoint=str(args.teacher) if args.teacher is not None else None,
     )
     run: dict = {}
     out = args.out if args.out is not None else Path("runs/pourit")
@@ -250,7 +251,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         cfg = (TrainConfig.from_file(args.config, **given) if args.config is not None
                else dataclasses.replace(saved_cfg, **given))
     else:
-        overrides["method"] = args.method or "pourit"
+        if args.config is None:  # with --config, the config's method unless --method says otherwise
+            overrides["method"] = args.method or "pourit"
         from perception.train_config import DEFAULT_CONFIG
 
         cfg = TrainConfig.from_file(args.config if args.config is not None else DEFAULT_CONFIG, **overrides)
@@ -351,7 +353,7 @@ def build_parser() -> argparse.ArgumentParser:
                        formatter_class=fmt)
     p.add_argument("--method", default=None,
                    help="; ".join(f"{name}: {PERCEPTIONS[name]}" for name in learned_methods())
-                   + " (default: pourit; with --resume: the run's)")
+                   + " (default: the --config's method, else pourit; with --resume: the run's)")
     p.add_argument("--config", type=Path, default=None,
                    help=f"training config (JSON) (default: {DEFAULT_CONFIG.name}; with --resume: the run's)")
     p.add_argument("--data", type=Path, default=None,
@@ -370,6 +372,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stop-at", type=int, default=None,
                    help="end after N iterations of the schedule and write OUT/state.pt: a shared cls-only warm-up")
     p.add_argument("--init", type=Path, default=None, help="branch from a warm-up's state.pt (same config)")
+    p.add_argument("--teacher", type=Path, default=None, metavar="MODEL_PT",
+                   help="stage 2 (pourit_st, cam_st): the stage-1 model.pt whose CAMs give the pseudo labels "
+                        "(default: the config's teacher_checkpoint)")
     p.add_argument("--contrast-weight", type=float, default=None,
                    help="weight of L_pos and L_neg (default: the config's; the paper uses 1)")
     p.add_argument("--no-pos", action="store_true", help="ablation: drop L_pos")

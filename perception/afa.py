@@ -44,6 +44,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from perception.cam import gate_cam, normalise_cam
 from perception.dataset_format import IGNORE_INDEX as IGNORE  # re-exported: the pseudo labels' ignore band
 
 LOW_THRESHOLD = 0.35
@@ -55,7 +56,7 @@ W_SEG = 0.1
 _NEIGHBOURS = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))
 
 __all__ = [
-    "PixelAdaptiveRefinement", "pseudo_labels", "affinity_labels", "affinity_loss", "random_walk",
+    "PixelAdaptiveRefinement", "refine_cam", "pseudo_labels", "affinity_labels", "affinity_loss", "random_walk",
     "masked_bce", "IGNORE",
 ]
 
@@ -102,6 +103,15 @@ class PixelAdaptiveRefinement(nn.Module):
         for _ in range(self.num_iter):
             maps = (_shifted(maps, self.dilations) * aff).sum(dim=2)
         return maps
+
+
+def refine_cam(par: PixelAdaptiveRefinement, images: Tensor, cam: Tensor, positive: Tensor) -> Tensor:
+    """PAR of (B, h, w) maps at half the input resolution (as AFA runs it), back at the input size (B, H, W),
+    min-max normalised and gated by ``positive``: the map that :func:`pseudo_labels` thresholds."""
+    size = images.shape[-2:]
+    small = F.interpolate(images, scale_factor=0.5, mode="bilinear", align_corners=False)
+    refined = F.interpolate(par(small, cam[:, None]), size=size, mode="bilinear", align_corners=False)
+    return gate_cam(normalise_cam(refined[:, 0]), positive)
 
 
 def pseudo_labels(cam: Tensor, labels: Tensor, low: float = LOW_THRESHOLD, high: float = HIGH_THRESHOLD) -> Tensor:

@@ -10,24 +10,33 @@
   supervised upper bound, reading ``train/masks_full_supervision``).
 
 Augmentation follows the paper's reference code: random rescale in
-[1.0, 1.1], horizontal flip, random crop; then ImageNet normalisation (the
-reference code's constants, kept so that its hyper-parameters carry over even
-though the models here are trained from scratch). Random draws come from
-torch's generator (or the one passed in), which ``DataLoader`` seeds per
-worker — numpy's global state would give every worker the same crops.
+[1.0, 1.1], horizontal flip, random crop; optionally colour jitter
+(:mod:`perception.colour`); then ImageNet normalisation (the reference code's
+constants, kept so that its hyper-parameters carry over even though the models
+here are trained from scratch). Random draws come from torch's generator (or the
+one passed in), which ``DataLoader`` seeds per worker — numpy's global state
+would give every worker the same crops.
+
+A positive and its empty twin can share one draw: index the dataset with a
+:class:`DrawRequest` (what :class:`perception.train.PairedBatchSampler` yields
+with ``shared_draws``) and the item's augmentation comes from a generator seeded
+by the request, and its ROI from the request's anchor record (the positive's), so
+both twins get the same box, rescale, crop, flip and colour (SPEC §7: image-level
+use of the twin; no loss compares them pixel by pixel).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import cv2
 import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from perception.colour import ColourJitter
 from perception.dataset_format import (
     IGNORE_INDEX,  # mask value of padded pixels (crop larger than the rescaled image); re-exported
     MASK_DIRS,
@@ -43,8 +52,8 @@ MEAN = (0.485, 0.456, 0.406)
 STD = (0.229, 0.224, 0.225)
 
 __all__ = [
-    "MEAN", "STD", "IGNORE_INDEX", "DatasetError", "Augment", "normalise", "denormalise", "record_roi",
-    "LiquidClassificationDataset", "LiquidSegmentationDataset",
+    "MEAN", "STD", "IGNORE_INDEX", "DatasetError", "Augment", "Geometry", "DrawRequest", "normalise", "denormalise",
+    "record_roi", "has_split", "LiquidClassificationDataset", "LiquidSegmentationDataset",
 ]
 
 
@@ -60,13 +69,37 @@ def denormalise(x: torch.Tensor) -> np.ndarray:
     return (x.clamp(0, 1) * 255).round().byte().permute(1, 2, 0).numpy()
 
 
+class DrawRequest(NamedTuple):
+    """A dataset index that brings its own augmentation draw (one per pair and epoch, from the sampler).
+
+    ``seed`` seeds the item's augmentation generator; ``anchor`` is the record whose pose-guided ROI the item is
+    cropped with. A positive and its twin get the same seed and anchor (the positive), hence the same augmentation.
+    """
+
+    index: int
+    seed: int
+    anchor: int
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """One rescale + flip + crop draw of :class:`Augment` (what a twin must share)."""
+
+    size: tuple[int, int]  # (h, w) after the rescale
+    y0: int
+    x0: int
+    flip: bool
+
+
 @dataclass(frozen=True)
 class Augment:
-    """Random rescale, horizontal flip, random crop — the same draw for every array of one sample."""
+    """Random rescale, horizontal flip, random crop — the same draw for every array of one sample — and, when
+    ``colour`` is given, one colour draw for every image of it (after the geometry)."""
 
     scale: tuple[float, float] = (1.0, 1.1)
     crop: int = 256
     flip: bool = True
+    colour: ColourJitter | None = None
 
     def __post_init__(self) -> None:
         lo, hi = self.scale
@@ -78,21 +111,32 @@ class Augment:
     def __call__(
         self, images: list[np.ndarray], masks: list[np.ndarray], generator: torch.Generator | None = None
     ) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        return self.apply(self.draw(images[0].shape[:2], generator), images, masks)
+
+    def draw(self, image_shape: tuple[int, int], generator: torch.Generator | None = None) -> Geometry:
+        """Rescale, flip and crop corner, in this order from ``generator``."""
         g = generator
         lo, hi = self.scale
         s = lo + (hi - lo) * float(torch.rand((), generator=g))
         flip = self.flip and bool(torch.rand((), generator=g) < 0.5)
-        h, w = images[0].shape[:2]
+        h, w = image_shape
         nh, nw = max(1, round(h * s)), max(1, round(w * s))
         c = self.crop
         y0 = int(torch.randint(0, max(nh - c, 0) + 1, (), generator=g))
         x0 = int(torch.randint(0, max(nw - c, 0) + 1, (), generator=g))
+        return Geometry((nh, nw), y0, x0, flip)
+
+    def apply(
+        self, geo: Geometry, images: list[np.ndarray], masks: list[np.ndarray]
+    ) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """The drawn geometry on every image (bilinear) and mask (nearest, padding ignored)."""
+        (nh, nw), c = geo.size, self.crop
 
         def geom(a: np.ndarray, interp: int, fill: int) -> np.ndarray:
-            a = cv2.resize(a, (nw, nh), interpolation=interp) if (nh, nw) != (h, w) else a
-            if flip:
+            a = cv2.resize(a, (nw, nh), interpolation=interp) if (nh, nw) != a.shape[:2] else a
+            if geo.flip:
                 a = a[:, ::-1]
-            a = a[y0:y0 + c, x0:x0 + c]
+            a = a[geo.y0:geo.y0 + c, geo.x0:geo.x0 + c]
             if a.shape[0] < c or a.shape[1] < c:  # smaller than the crop: pad bottom/right
                 pad = [(0, c - a.shape[0]), (0, c - a.shape[1])] + [(0, 0)] * (a.ndim - 2)
                 a = np.pad(a, pad, constant_values=fill)
@@ -102,6 +146,10 @@ class Augment:
             [geom(a, cv2.INTER_LINEAR, 0) for a in images],
             [geom(m, cv2.INTER_NEAREST, IGNORE_INDEX) for m in masks],
         )
+
+    def recolour(self, images: list[np.ndarray], generator: torch.Generator | None = None) -> list[np.ndarray]:
+        """One colour draw on every image of a sample; no draw at all (the stream untouched) without ``colour``."""
+        return images if self.colour is None else self.colour(images, generator)
 
     def jitter_box(
         self, box: Box, image_shape: tuple[int, int], generator: torch.Generator | None = None
@@ -132,6 +180,19 @@ def record_roi(record: dict, spec: RoiSpec, image_shape: tuple[int, int]) -> Box
         raise DatasetError(f"record {record.get('file')!r} has no usable camera/pose_estimates for the ROI: {e}") from e
 
 
+def has_split(root: str | Path, split: str) -> bool:
+    """Whether the dataset at ``root`` holds ``split`` (a known split name with a manifest): an optional split
+    (``validation``) is used where a dataset has it."""
+    return split in SPLITS and (Path(root) / split / "manifest.jsonl").is_file()
+
+
+def _draw_source(i: int | DrawRequest, generator: torch.Generator | None) -> tuple[int, int, torch.Generator | None]:
+    """(record index, index of the record whose ROI to crop, generator of the augmentation draws) of a request."""
+    if isinstance(i, DrawRequest):
+        return int(i.index), int(i.anchor), torch.Generator().manual_seed(int(i.seed))
+    return int(i), int(i), generator
+
+
 def _split_dir(root: str | Path, split: str) -> Path:
     if split not in SPLITS:
         raise ValueError(f"unknown split {split!r}; expected one of {list(SPLITS)}")
@@ -146,7 +207,9 @@ class LiquidClassificationDataset(Dataset):
 
     Items: ``{"image": (3, H, W) float32, "label": () float32, "index": int}``,
     plus ``"prev"`` (the previous control step's frame, same augmentation) when
-    ``return_prev``, for methods that use motion.
+    ``return_prev``, for methods that use motion; ``"box"`` (the ROI) for ROI crops;
+    and, when augmenting, what was drawn: ``"flip"``, and ``"crop"`` (rescaled h, w,
+    y0, x0) for whole frames. Index it with an int or a :class:`DrawRequest`.
     """
 
     _ALLOWED = ("images", "prev")
@@ -183,20 +246,26 @@ class LiquidClassificationDataset(Dataset):
             raise DatasetError(f"the weakly supervised dataset may read only images/ and prev/, not {path}")
         return read_image(path)
 
-    def __getitem__(self, i: int) -> dict[str, Any]:
+    def __getitem__(self, i: int | DrawRequest) -> dict[str, Any]:
+        i, anchor, g = _draw_source(i, self.generator)
         r = self.records[i]
         images = [self._read(r["file"])] + ([self._read(r["prev"])] if self.return_prev else [])
-        box = None
+        box, geometry = None, {}
         if self.roi is not None:
-            box, flip = record_roi(r, self.roi, images[0].shape[:2]), False
+            box, flip = record_roi(self.records[anchor], self.roi, images[0].shape[:2]), False
             if self.augment is not None:
-                box, flip = self.augment.jitter_box(box, images[0].shape[:2], self.generator)
+                box, flip = self.augment.jitter_box(box, images[0].shape[:2], g)
             images = [crop_roi(a, box, self.roi_size) for a in images]
             if flip:
                 images = [np.ascontiguousarray(a[:, ::-1]) for a in images]
+            geometry = {"flip": torch.tensor(flip)} if self.augment is not None else {}
         elif self.augment is not None:
-            images, _ = self.augment(images, [], self.generator)
-        item = {"image": normalise(images[0]), "label": torch.tensor(float(r["label"])), "index": i}
+            geo = self.augment.draw(images[0].shape[:2], g)
+            images, _ = self.augment.apply(geo, images, [])
+            geometry = {"flip": torch.tensor(geo.flip), "crop": torch.tensor([*geo.size, geo.y0, geo.x0])}
+        if self.augment is not None:
+            images = self.augment.recolour(images, g)
+        item = {"image": normalise(images[0]), "label": torch.tensor(float(r["label"])), "index": i, **geometry}
         if box is not None:
             item["box"] = torch.tensor(box.as_tuple())
         if self.return_prev:
@@ -208,7 +277,9 @@ class LiquidSegmentationDataset(Dataset):
     """Image + ground-truth liquid mask, for evaluation (and the fully supervised upper bound).
 
     Items: ``{"image": (3, H, W) float32, "mask": (H, W) int64 in {0, 1, IGNORE_INDEX},
-    "label": () float32, "index": int}``. No augmentation unless given one.
+    "label": () float32, "index": int}`` (ROI crops add ``"crop_mask"`` and ``"box"``; augmented items
+    ``"flip"`` and, whole frames, ``"crop"``). No augmentation unless given one; an int or a
+    :class:`DrawRequest` indexes it.
     """
 
     def __init__(
@@ -239,32 +310,35 @@ class LiquidSegmentationDataset(Dataset):
     def mask_path(self, i: int) -> Path:
         return self.mask_dir / Path(self.records[i]["file"]).name
 
-    def __getitem__(self, i: int) -> dict[str, Any]:
+    def __getitem__(self, i: int | DrawRequest) -> dict[str, Any]:
+        i, anchor, g = _draw_source(i, self.generator)
         r = self.records[i]
         img = read_image(self.dir / r["file"])
         mask = read_mask(self.mask_path(i), img.shape[:2]).astype(np.uint8)
+        geometry: dict[str, torch.Tensor] = {}  # what was drawn, recorded for the twin checks
         if self.roi is not None:
-            box, flip = record_roi(r, self.roi, img.shape[:2]), False
+            box, flip = record_roi(self.records[anchor], self.roi, img.shape[:2]), False
             if self.augment is not None:
-                box, flip = self.augment.jitter_box(box, img.shape[:2], self.generator)
+                box, flip = self.augment.jitter_box(box, img.shape[:2], g)
+                geometry = {"flip": torch.tensor(flip)}
             crop = crop_roi(img, box, self.roi_size)
             crop_mask = cv2.resize(mask[box.y0 : box.y0 + box.side, box.x0 : box.x0 + box.side],
                                    (self.roi_size, self.roi_size), interpolation=cv2.INTER_NEAREST)
             if flip:
                 crop, crop_mask = crop[:, ::-1], crop_mask[:, ::-1]
-            return {
-                "image": normalise(crop),
+            item = {
+                "image": crop,
                 "mask": torch.from_numpy(mask.astype(np.int64)),  # full frame, for the metric
                 "crop_mask": torch.from_numpy(crop_mask.astype(np.int64)),  # the input's view, for training
                 "box": torch.tensor(box.as_tuple()),
-                "label": torch.tensor(float(r["label"])),
-                "index": i,
             }
+        else:
+            if self.augment is not None:
+                geo = self.augment.draw(img.shape[:2], g)
+                (img,), (mask,) = self.augment.apply(geo, [img], [mask])
+                geometry = {"flip": torch.tensor(geo.flip), "crop": torch.tensor([*geo.size, geo.y0, geo.x0])}
+            item = {"image": img, "mask": torch.from_numpy(mask.astype(np.int64))}
         if self.augment is not None:
-            (img,), (mask,) = self.augment([img], [mask], self.generator)
-        return {
-            "image": normalise(img),
-            "mask": torch.from_numpy(mask.astype(np.int64)),
-            "label": torch.tensor(float(r["label"])),
-            "index": i,
-        }
+            (item["image"],) = self.augment.recolour([item["image"]], g)
+        item["image"] = normalise(item["image"])
+        return {**item, "label": torch.tensor(float(r["label"])), "index": i, **geometry}

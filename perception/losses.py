@@ -11,7 +11,9 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-__all__ = ["feature_contrast_loss", "ContrastLoss", "total_loss", "SIM_MIN", "SIM_MAX"]
+from perception.cam import normalise_cam
+
+__all__ = ["feature_contrast_loss", "ContrastLoss", "total_loss", "flip_equivariance_loss", "SIM_MIN", "SIM_MAX"]
 
 SIM_MIN, SIM_MAX = 5e-4, 0.9995  # keeps both logs finite
 DEFAULT_MAX_PAIRS = 4_000_000    # about 16 MB per similarity matrix in float32
@@ -107,3 +109,22 @@ def total_loss(l_cls: Tensor, l_pos: Tensor, l_neg: Tensor, step: int, warmup_st
     if use_neg:
         loss = loss + neg_weight * l_neg
     return loss
+
+
+def flip_equivariance_loss(cam: Tensor, cam_of_flip: Tensor, labels: Tensor) -> Tensor:
+    """Mean |n(CAM(x)) - n(flip(CAM(flip x)))| over the positive images; n is the per-image min-max normalisation.
+
+    A classifier trained on image labels alone may put its evidence anywhere that predicts the label — one seed of
+    the perception issue's probe put the CAM at a fixed offset beside the stream (0 % liquid IoU). Asking the map to
+    move with the image when the image is mirrored rules such offsets out. Both maps carry gradients; negatives are
+    left out (their min-max would stretch noise to full range). It compares an image with its own mirror, never
+    with its empty twin (SPEC §7).
+    """
+    if cam.shape != cam_of_flip.shape or cam.ndim != 3:
+        raise ValueError(f"cams must be two (B, h, w) maps of one shape, got {tuple(cam.shape)} and "
+                         f"{tuple(cam_of_flip.shape)}")
+    positive = labels.reshape(-1) > 0.5
+    if not positive.any():
+        return (cam.sum() + cam_of_flip.sum()) * 0.0
+    a, b = normalise_cam(cam[positive]), normalise_cam(cam_of_flip[positive].flip(-1))
+    return (a - b).abs().mean()

@@ -45,6 +45,9 @@ REGISTRY: dict[str, PerceptionEntry] = {
     "cam": PerceptionEntry("CAM (no contrast)", "perception.methods.cam:PlainCam"),
     "afa": PerceptionEntry("AFA-style (PAR + learned affinity)", "perception.methods.afa:Afa"),
     "supervised": PerceptionEntry("Fully supervised (upper bound)", "perception.methods.supervised:Supervised"),
+    "pourit_st": PerceptionEntry("PourIt! + stage 2 (self-training)",
+                                 "perception.methods.self_training:PourItSelfTraining"),
+    "cam_st": PerceptionEntry("CAM + stage 2 (self-training)", "perception.methods.self_training:CamSelfTraining"),
     "flow": PerceptionEntry("Optical flow (DIS)", "perception.flow:FlowSegmenter", learned=False),
 }
 

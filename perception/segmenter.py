@@ -27,14 +27,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from perception.checkpoint_config import read_checkpoint_config
 from perception.data import normalise
-from perception.json_files import read_json_file
 from perception.methods.loader import make_method
 from perception.models.mit import load_checkpoint
 from perception.result import SegmentationResult
 from perception.roi import Box, crop_roi, liquid_roi, paste_roi
 from perception.torch_threads import fork_guard, single_threaded
-from perception.train_config import TrainConfig
 
 
 class LearnedSegmenter:
@@ -48,13 +47,7 @@ class LearnedSegmenter:
             raise ValueError(f"checkpoint {str(path)!r} not found")
         if not 0.0 < sigma < 1.0:
             raise ValueError(f"sigma must be in (0, 1), got {sigma!r}")
-        config_path = path.with_suffix(".json")
-        if not config_path.is_file() and (path.parent / "config.json").is_file():
-            config_path = path.parent / "config.json"  # a `pourit train` run folder
-        if not config_path.is_file():
-            raise ValueError(f"checkpoint config {str(config_path)!r} not found (it sits next to the .pt file)")
-        cfg = TrainConfig.from_dict(read_json_file(config_path, "checkpoint config"),
-                                    f"checkpoint config {str(config_path)!r}")
+        cfg = read_checkpoint_config(path)
         self.method = make_method(cfg)
         with single_threaded():  # building must not start the thread pool a forked child would inherit dead
             self.model = self.method.build_model()

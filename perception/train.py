@@ -7,6 +7,14 @@
     pourit train --method supervised ... # fully supervised upper bound: reads the train masks
     pourit train --resume runs/pourit    # continue an interrupted run from its last saved state
 
+    # the CNN recipe (perception/configs/*_cnn.json; --method wins over the config's): stage 1, then stage 2 on
+    # the frozen stage-1 CAM named by the config's teacher_checkpoint
+    pourit train --config perception/configs/pourit_cnn.json --method pourit --out runs/pourit_cnn
+    pourit train --config perception/configs/pourit_cnn.json --method cam --out runs/cam_cnn
+    pourit train --config perception/configs/pourit_st_cnn.json --method pourit_st --out runs/pourit_st_cnn
+    pourit train --config perception/configs/cam_st_cnn.json --method cam_st --out runs/cam_st_cnn
+    pourit train --config perception/configs/supervised_cnn.json --method supervised --out runs/supervised_cnn
+
 The loop is generic: the config's method (a :class:`~perception.methods.base.LearnedMethod`
 named in :mod:`perception.registry`) says which model it trains, its losses for a
 batch, its score map and whether it reads the train masks; nothing here knows a
@@ -15,8 +23,11 @@ method by name. One recipe for every method (same config, same budget): AdamW wi
 before the contrast terms start (AFA's affinity and segmentation terms start at the
 same iteration). The weakly supervised methods read only ``LiquidClassificationDataset``
 (images + labels, never a mask); only a method with ``reads_train_masks`` (``supervised``)
-reads the train masks. Validation mIoU on a fixed subset of ``test_seen`` is logged
-for monitoring, never used for the loss. Deterministic given the seed on one machine
+reads the train masks. Every ``eval_every`` iterations the mIoU on a fixed subset of the
+dataset's ``validation`` split is logged (``val_split``), or — a dataset made before that split
+existed — of ``test_seen``, for monitoring only; never used for the loss. ``select`` says which
+weights ``model.pt`` holds: the last (default) or the best on validation
+(:mod:`perception.checkpoint_selection`). Deterministic given the seed on one machine
 (fixed thread count, single-process loading, seeded generators) — and across an interruption:
 every ``save_every`` iterations (and on Ctrl-C) the run writes a resumable state
 (:mod:`perception.train_state`), and ``resume=True`` continues it to the same log and
@@ -34,7 +45,9 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Subset
 
-from perception.data import Augment, LiquidClassificationDataset, LiquidSegmentationDataset
+from perception.checkpoint_selection import CheckpointSelector, evaluation_split
+from perception.colour import ColourJitter
+from perception.data import Augment, DrawRequest, LiquidClassificationDataset, LiquidSegmentationDataset
 from perception.dataset_format import IGNORE_INDEX
 from perception.methods.base import LearnedMethod
 from perception.methods.loader import make_method
@@ -68,9 +81,14 @@ class PairedBatchSampler(torch.utils.data.Sampler):
     classifier can use the liquid itself — the signal the paper's data pipeline is
     built to isolate — which is what lets a from-scratch model learn it on a CPU
     budget. Balanced by construction.
+
+    With ``shared_draws`` it yields :class:`~perception.data.DrawRequest` items: both twins
+    of a pair get one augmentation seed (drawn per pair and epoch with the order) and the
+    positive's ROI, so that they still differ only by the liquid after augmentation.
     """
 
-    def __init__(self, records: list[dict], batch_size: int, generator: torch.Generator) -> None:
+    def __init__(self, records: list[dict], batch_size: int, generator: torch.Generator,
+                 shared_draws: bool = False) -> None:
         if batch_size < 2 or batch_size % 2:
             raise ValueError(f"paired batches need an even batch_size >= 2, got {batch_size}")
         index = {r["file"]: i for i, r in enumerate(records)}
@@ -83,12 +101,20 @@ class PairedBatchSampler(torch.utils.data.Sampler):
                 self.pairs.append((i, j))
         self.batch_size = batch_size
         self.generator = generator
+        self.shared_draws = shared_draws
 
     def __iter__(self):
         order = torch.randperm(len(self.pairs), generator=self.generator).tolist()
+        seeds = None
+        if self.shared_draws:  # drawn with the order, at the epoch's start: a resume that replays it replays these
+            seeds = torch.randint(0, 2**62, (len(self.pairs),), generator=self.generator).tolist()
         per = self.batch_size // 2
         for b in range(len(order) // per):
-            yield [k for p in order[b * per : (b + 1) * per] for k in self.pairs[p]]
+            chosen = order[b * per : (b + 1) * per]
+            if seeds is None:
+                yield [k for p in chosen for k in self.pairs[p]]
+            else:
+                yield [DrawRequest(k, seeds[p], self.pairs[p][0]) for p in chosen for k in self.pairs[p]]
 
     def __len__(self) -> int:
         return len(self.pairs) // (self.batch_size // 2)
@@ -207,24 +233,29 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, progress: bool = 
     torch.use_deterministic_algorithms(True, warn_only=True)
     method = make_method(cfg)
     model = method.build_model()
+    method.prepare(model)  # a stage-2 method loads its teacher (and may start the model from it)
     state = load_branch_state(init, cfg, model) if init is not None and saved is None else None
     start = saved["start"] if saved is not None else state["step"] if state is not None else 0
     if saved is not None:
         model.load_state_dict(saved["model"], strict=True)
     gen = torch.Generator().manual_seed(cfg.seed + 7919 * start)  # a branch draws fresh, seeded batches
     train_gen = torch.Generator().manual_seed(cfg.seed + 1 + 7919 * start)
-    augment, roi = Augment(crop=cfg.image_size), cfg.roi_spec
+    colour = ColourJitter.at_strength(cfg.colour_augment) if cfg.colour_augment else None
+    augment, roi = Augment(crop=cfg.image_size, colour=colour), cfg.roi_spec
     if method.reads_train_masks:  # the upper bound: the only method that sees train masks
         train_set = LiquidSegmentationDataset(data, "train", augment=augment, full_supervision=True,
                                               generator=train_gen, roi=roi, roi_size=cfg.image_size)
     else:
         train_set = LiquidClassificationDataset(data, "train", augment=augment, generator=train_gen,
                                                 roi=roi, roi_size=cfg.image_size)
-    val_full = LiquidSegmentationDataset(data, "test_seen", roi=cfg.roi_spec, roi_size=cfg.image_size)
+    split = evaluation_split(data, cfg.select)
+    val_full = LiquidSegmentationDataset(data, split, roi=cfg.roi_spec, roi_size=cfg.image_size)
     pick = np.random.default_rng(cfg.seed).choice(len(val_full), min(cfg.eval_images, len(val_full)), replace=False)
     val_set = Subset(val_full, sorted(pick.tolist()))
+    selector = CheckpointSelector(cfg.select, split, out, saved.get("selection") if saved is not None else None)
     if cfg.paired_batches:
-        loader = DataLoader(train_set, batch_sampler=PairedBatchSampler(train_set.records, cfg.batch_size, gen))
+        sampler = PairedBatchSampler(train_set.records, cfg.batch_size, gen, shared_draws=cfg.shared_pair_augment)
+        loader = DataLoader(train_set, batch_sampler=sampler)
     else:
         loader = DataLoader(train_set, batch_size=cfg.batch_size, shuffle=True, drop_last=True, generator=gen)
 
@@ -279,7 +310,7 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, progress: bool = 
                      "step": step, "start": start, "warm_start": warm_start,
                      "model": model.state_dict(), "optim": optim.state_dict(), "log": records,
                      "rng": capture_rng(gens), "epoch_rng": epoch_rng, "epoch_pos": epoch_pos,
-                     "elapsed_s": time.perf_counter() - t0}, out / RESUME_FILE)
+                     "selection": selector.state(), "elapsed_s": time.perf_counter() - t0}, out / RESUME_FILE)
 
     model.train()
     with deferred_sigint() as interrupt:
@@ -313,6 +344,7 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, progress: bool = 
                     step += 1
                     if step % cfg.eval_every == 0 or step == end:
                         rec["val_mIoU"] = evaluate_score_maps(method, model, val_set)["mIoU"]
+                        rec.update(selector.update(rec["step"], rec["val_mIoU"], model))
                         atomic_save({k: v.cpu() for k, v in model.state_dict().items()}, out / "model.pt")
                     log.write(json.dumps(rec) + "\n")
                     log.flush()
@@ -337,7 +369,10 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, progress: bool = 
             if bar is not None:
                 bar.close()
         model.cpu()
-        atomic_save(model.state_dict(), out / "model.pt")
+        last_eval = next((r for r in reversed(records) if "val_mIoU" in r), {})
+        picked = selector.finish(model, last_eval.get("step", step - 1), last_eval.get("val_mIoU"))
+        if picked is not None and progress:
+            print(f"pourit train: {picked} (see {out / 'selection.json'})")
         if stop_at is not None:
             atomic_save({"model": model.state_dict(), "optim": optim.state_dict(), "step": step, "log": records,
                          "model_class": type(model).__name__, "config": dataclasses.asdict(cfg)}, out / "state.pt")

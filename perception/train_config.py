@@ -20,6 +20,7 @@ from perception.roi import RoiSpec
 
 DEFAULT_CONFIG = Path(__file__).parent / "configs" / "pourit_b0.json"
 
+SELECT_CHOICES = ("last", "best_validation")  # which weights a run's model.pt holds
 # what a branch must share with its warm-up (``pourit train --init``): architecture, input, budget and seed
 ARCH_KEYS = ("backbone", "last_stride", "third_stride", "image_size", "roi", "roi_margin", "pooling", "topk_fraction",
              "iterations", "warmup_iterations", "seed")
@@ -54,6 +55,18 @@ class TrainConfig:
     paired_batches: bool = True
     seed: int = 0
     device: str = "cpu"  # "cuda" trains on a GPU (B1 at 512² is a GPU job); checkpoints are saved for the CPU
+    # augmentation (perception/data.py, perception/colour.py); the defaults keep the shipped recipe's draws
+    shared_pair_augment: bool = False  # a positive and its empty twin get one draw (box, rescale, crop, flip, colour)
+    colour_augment: float = 0.0  # colour jitter strength in [0, 1]: 1 = hue ±180°, saturation ±50 %, ... (0: off)
+    flip_equivariance: float = 0.0  # weight of |CAM(x) - flip(CAM(flip x))| (CAM methods; 0: off)
+    # stage 2 (perception/methods/self_training.py): a dense head on a frozen CAM teacher's refined pseudo labels
+    teacher_checkpoint: str | None = None  # the stage-1 model.pt (its config beside it names the CAM method)
+    pseudo_low: float = 0.35  # refined CAM < low: background; >= high: liquid; between: ignored
+    pseudo_high: float = 0.55
+    student_init: str = "teacher"  # "teacher": the student's encoder and classifier start as the teacher's
+    decoder_stride: int = 4  # dense head's output stride: 4 (SegFormer head) or 2 (plus an image skip, thin streams)
+    # which weights model.pt holds (perception/checkpoint_selection.py)
+    select: str = "last"  # "last", or "best_validation": the best val_mIoU on the dataset's validation split
 
     def __post_init__(self) -> None:
         from perception.models.classifier import BACKBONES  # torch: only when a config is built, not on import
@@ -72,6 +85,31 @@ class TrainConfig:
             raise ValueError(f"config contrast_weight must be a finite number >= 0, got {self.contrast_weight!r}")
         if not 0.0 < self.contrast_eps <= 1.0:
             raise ValueError(f"config contrast_eps must be in (0, 1], got {self.contrast_eps!r}")
+        self._check_recipe_options()
+
+    def _check_recipe_options(self) -> None:
+        """The augmentation, stage-2 and selection keys (errors name the key and its value)."""
+        for name in ("colour_augment", "flip_equivariance"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
+                raise ValueError(f"config {name} must be a finite number >= 0, got {v!r}")
+        if self.colour_augment > 1:
+            raise ValueError(f"config colour_augment is a strength in [0, 1], got {self.colour_augment!r}")
+        if self.shared_pair_augment and not self.paired_batches:
+            raise ValueError("config shared_pair_augment true needs paired_batches true: only a paired batch has twins")
+        if self.colour_augment and self.paired_batches and not self.shared_pair_augment:
+            raise ValueError(f"config colour_augment {self.colour_augment!r} draws once per pair: set "
+                             "shared_pair_augment true (or paired_batches false)")
+        if not 0.0 <= self.pseudo_low <= self.pseudo_high <= 1.0:
+            raise ValueError(f"config needs 0 <= pseudo_low <= pseudo_high <= 1, got pseudo_low "
+                             f"{self.pseudo_low!r} and pseudo_high {self.pseudo_high!r}")
+        choices = {"student_init": ("teacher", "scratch"), "decoder_stride": (2, 4), "select": SELECT_CHOICES}
+        for name, allowed in choices.items():
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"config {name} must be one of {allowed}, got {getattr(self, name)!r}")
+        if self.teacher_checkpoint is not None and not (isinstance(self.teacher_checkpoint, str)
+                                                        and self.teacher_checkpoint.strip()):
+            raise ValueError(f"config teacher_checkpoint must be a path (a string), got {self.teacher_checkpoint!r}")
 
     @property
     def roi_spec(self) -> RoiSpec | None:

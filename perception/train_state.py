@@ -1,13 +1,14 @@
 """A training run's folder and its resumable state: what ``pourit train --overwrite/--resume/--save-every`` rest on.
 
-A run folder holds ``model.pt``, ``config.json``, ``log.jsonl`` (and ``state.pt`` for a shared warm-up). While a run
-is under way it also holds :data:`RESUME_FILE`, rewritten every ``save_every`` iterations and removed when the run
-finishes: the model, the optimiser, the iteration, the log so far and *every* random stream (torch, numpy, Python,
-CUDA, the sampler's, the augmentation's and the method's own generators). The DataLoader's position needs one more
-thing: the sampler draws an epoch's order when the epoch's iterator is made, so the state keeps the streams as they
-were at the start of the current epoch and how many batches of it were used. A resume remakes that iterator from
-those streams, skips the used batches without loading them, then sets every stream to where the run stopped — which
-is why a resumed run is the uninterrupted one, bit for bit, on the same machine.
+A run folder holds ``model.pt``, ``config.json``, ``log.jsonl`` (and ``state.pt`` for a shared warm-up;
+``model_last.pt`` and ``selection.json`` with ``select="best_validation"``: :mod:`perception.checkpoint_selection`).
+While a run is under way it also holds :data:`RESUME_FILE`, rewritten every ``save_every`` iterations and removed
+when the run finishes: the model, the optimiser, the iteration, the log so far and *every* random stream (torch,
+numpy, Python, CUDA, the sampler's, the augmentation's and the method's own generators). The DataLoader's position
+needs one more thing: the sampler draws an epoch's order when the epoch's iterator is made, so the state keeps the
+streams as they were at the start of the current epoch and how many batches of it were used. A resume remakes that
+iterator from those streams, skips the used batches without loading them, then sets every stream to where the run
+stopped — which is why a resumed run is the uninterrupted one, bit for bit, on the same machine.
 
 Every file is written to a temporary name and moved into place (``os.replace``), so an interrupted write leaves the
 previous state, never half of a new one.
@@ -36,7 +37,9 @@ __all__ = ["RESUME_FILE", "RUN_FILES", "DEFAULT_SAVE_EVERY", "TrainingInterrupte
            "resume_settings", "capture_rng", "restore_rng", "deferred_sigint"]
 
 RESUME_FILE = "resume.pt"
-RUN_FILES = ("model.pt", "config.json", "log.jsonl", "state.pt", RESUME_FILE)  # what makes a folder a run
+# what makes a folder a run (model_best/model_last/selection: perception.checkpoint_selection)
+RUN_FILES = ("model.pt", "config.json", "log.jsonl", "state.pt", RESUME_FILE, "model_best.pt", "model_last.pt",
+             "selection.json")
 DEFAULT_SAVE_EVERY = 200  # iterations between resumable states: a few minutes of CPU training at most
 _KIND = "pourit-train-resume/1"
 
@@ -99,8 +102,12 @@ def clear_run(out: Path) -> None:
 
 
 def config_differences(saved: dict, cfg: TrainConfig) -> list[str]:
-    """``"field SAVED saved, NOW now"`` for every field where ``cfg`` differs from a saved config."""
+    """``"field SAVED saved, NOW now"`` for every field where ``cfg`` differs from a saved config.
+
+    A key the saved config lacks (saved before the key existed) counts as its default, as when the config is read.
+    """
     now = dataclasses.asdict(cfg)
+    saved = {**{f.name: f.default for f in dataclasses.fields(TrainConfig)}, **saved}
     return [f"{k} {saved.get(k)!r} saved, {now.get(k)!r} now" for k in sorted(set(now) | set(saved))
             if saved.get(k) != now.get(k)]
 

@@ -18,6 +18,7 @@ from perception.afa import (
     masked_bce,
     pseudo_labels,
     random_walk,
+    refine_cam,
 )
 from perception.cam import cam_from_features, gate_cam, normalise_cam
 from perception.methods.base import DenseMethod
@@ -53,15 +54,9 @@ class Afa(DenseMethod):
             with torch.no_grad():
                 grid = out.f4.shape[-2:]
                 cam = gate_cam(normalise_cam(cam_from_features(out.f4, model.classifier.weight)), positive)
-                small = F.interpolate(images, scale_factor=0.5, mode="bilinear", align_corners=False)
-
-                def refine(m: Tensor) -> Tensor:  # PAR at half resolution, as AFA runs it
-                    r = F.interpolate(self.par(small, m[:, None]), size=size, mode="bilinear", align_corners=False)
-                    return gate_cam(normalise_cam(r[:, 0]), positive)
-
-                aff_target = affinity_labels(pseudo_labels(refine(cam), labels), grid)
+                aff_target = affinity_labels(pseudo_labels(refine_cam(self.par, images, cam, positive), labels), grid)
                 walked = gate_cam(normalise_cam(random_walk(cam, out.affinity)), positive)
-                seg_target = pseudo_labels(refine(walked), labels)
+                seg_target = pseudo_labels(refine_cam(self.par, images, walked, positive), labels)
             l_aff = affinity_loss(out.affinity, aff_target)
             seg = F.interpolate(out.seg[:, None], size=size, mode="bilinear", align_corners=False)[:, 0]
             l_seg = masked_bce(seg, seg_target)

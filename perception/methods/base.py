@@ -4,7 +4,8 @@ In the style of pytorch-grad-cam: the training loop, the evaluation and the segm
 small object on top of :class:`LearnedMethod`. Two bases hold what methods share:
 
 * :class:`CamMethod` — a :class:`~perception.models.classifier.PourItClassifier` whose score map is its CAM
-  (:func:`perception.cam.generate_cam`, prediction-gated); a CAM variant swaps :attr:`CamMethod.cam_fn`.
+  (:func:`perception.cam.generate_cam`, prediction-gated); a CAM variant swaps :attr:`CamMethod.cam_fn`. Its
+  :meth:`CamMethod.forward_train` adds the optional flip-equivariance term (config ``flip_equivariance``).
 * :class:`DenseMethod` — a :class:`~perception.models.decoder.DenseLiquidNet` whose score map is its decoder's
   (:meth:`~perception.models.decoder.DenseLiquidNet.score_map`).
 """
@@ -17,6 +18,7 @@ import torch
 from torch import Tensor, nn
 
 from perception.cam import CamFn, cam_from_features, generate_cam
+from perception.losses import flip_equivariance_loss
 from perception.models.classifier import PourItClassifier
 from perception.models.decoder import DenseLiquidNet
 from perception.train_config import TrainConfig
@@ -36,9 +38,18 @@ class LearnedMethod:
 
     dense: ClassVar[bool] = False  # whether the model has a dense (decoder) head
     reads_train_masks: ClassVar[bool] = False  # True only for full supervision: the train loop then loads the masks
+    uses_teacher: ClassVar[bool] = False  # True for stage 2: it reads ``teacher_checkpoint``
+    flip_equivariant: ClassVar[bool] = False  # True where ``flip_equivariance`` means something (a CAM score map)
 
     def __init__(self, cfg: TrainConfig) -> None:
         self.cfg = cfg
+        name = f"method {cfg.method!r} ({type(self).__name__})"
+        if cfg.teacher_checkpoint is not None and not self.uses_teacher:
+            raise ValueError(f"config teacher_checkpoint {cfg.teacher_checkpoint!r}: {name} has no teacher "
+                             "(stage-2 methods do)")
+        if cfg.flip_equivariance and not self.flip_equivariant:
+            raise ValueError(f"config flip_equivariance {cfg.flip_equivariance!r}: {name} has no CAM score map to "
+                             "make flip-equivariant (CAM methods do)")
 
     def model_kwargs(self) -> dict:
         """The architecture keywords of the config that every model class takes."""
@@ -63,6 +74,10 @@ class LearnedMethod:
         """Move the method's own modules (none here) to ``device``; returns self."""
         return self
 
+    def prepare(self, model: nn.Module) -> None:
+        """Called once by the training loop on the freshly built model, before any saved state is loaded into it
+        (a stage-2 method loads its teacher here and may start the model from it). Nothing here."""
+
     @staticmethod
     def parts(l_cls: Tensor, **terms: Tensor) -> dict[str, Tensor]:
         """The logged terms: ``l_cls``, then every :data:`LOSS_PARTS` term (zero unless given), then the rest."""
@@ -74,10 +89,27 @@ class CamMethod(LearnedMethod):
     """A classifier whose score map is its prediction-gated CAM."""
 
     dense = False
+    flip_equivariant = True
     cam_fn: ClassVar[CamFn] = staticmethod(cam_from_features)  # (F4, classifier weight) -> raw map (B, h, w)
 
     def build_model(self) -> PourItClassifier:
         return PourItClassifier(self.cfg.backbone, **self.model_kwargs())
+
+    def forward_train(self, model: nn.Module, images: Tensor, labels: Tensor) -> tuple[Tensor, Tensor, Tensor | None]:
+        """Logits and F4 of a training batch, and the flip-equivariance term (None when its weight is 0).
+
+        With the term on, the batch and its mirror go through one forward pass, so BatchNorm's running averages move
+        once per iteration; its batch statistics are nearly those of the batch alone (a mirror has the same pixels,
+        which strided convolutions sample at other places).
+        """
+        if not self.cfg.flip_equivariance:
+            logits, f4 = model(images)
+            return logits, f4, None
+        n = images.shape[0]
+        logits, f4 = model(torch.cat([images, images.flip(-1)]))
+        weight = model.classifier.weight
+        l_eq = flip_equivariance_loss(self.cam_fn(f4[:n], weight), self.cam_fn(f4[n:], weight), labels)
+        return logits[:n], f4[:n], l_eq
 
     def score_map(self, model: nn.Module, images: Tensor, flip: bool = True) -> tuple[Tensor, Tensor]:
         return generate_cam(model, images, flip=flip, gate="pred", cam_fn=self.cam_fn)
@@ -89,7 +121,7 @@ class DenseMethod(LearnedMethod):
     dense = True
 
     def build_model(self) -> DenseLiquidNet:
-        return DenseLiquidNet(self.cfg.backbone, **self.model_kwargs())
+        return DenseLiquidNet(self.cfg.backbone, decoder_stride=self.cfg.decoder_stride, **self.model_kwargs())
 
     def score_map(self, model: nn.Module, images: Tensor, flip: bool = True) -> tuple[Tensor, Tensor]:
         return model.score_map(images, flip=flip)

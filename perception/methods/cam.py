@@ -1,6 +1,7 @@
 """Plain CAM (the paper's CAM baseline): the PourIt! classifier trained with the classification loss alone.
 
-``use_pos``/``use_neg``/``contrast_*`` in the config have no effect here: there is no contrast to switch.
+``use_pos``/``use_neg``/``contrast_*`` in the config have no effect here: there is no contrast to switch;
+``flip_equivariance`` > 0 adds the flip-equivariance term.
 """
 
 from __future__ import annotations
@@ -15,6 +16,8 @@ class PlainCam(CamMethod):
     """CAM, no feature contrast."""
 
     def losses(self, model: nn.Module, batch: dict, step: int) -> tuple[Tensor, Tensor, dict[str, Tensor]]:
-        logits, _ = model(batch["image"])
+        logits, _, l_eq = self.forward_train(model, batch["image"], batch["label"])
         l_cls = classification_loss(logits, batch["label"])
-        return l_cls, logits, self.parts(l_cls)
+        if l_eq is None:
+            return l_cls, logits, self.parts(l_cls)
+        return l_cls + self.cfg.flip_equivariance * l_eq, logits, self.parts(l_cls, l_eq=l_eq)

@@ -2,7 +2,9 @@
 
 The contrast's foreground is the CAM of the very same forward pass (on the F4 grid, label-gated, no gradient)
 thresholded at ``contrast_eps``. ``use_pos``/``use_neg`` are the Tab. 4 ablation switches (a term switched off is
-still computed and logged while the other is on, but not added), ``contrast_weight`` weighs both terms.
+still computed and logged while the other is on, but not added), ``contrast_weight`` weighs both terms;
+``flip_equivariance`` > 0 adds that weight times ``l_eq`` (:meth:`~perception.methods.base.CamMethod.forward_train`)
+from the first iteration.
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ class PourIt(CamMethod):
         images, labels = batch["image"], batch["label"]
         zero = torch.zeros(())
         l_pos = l_neg = zero
-        logits, f4 = model(images)
+        logits, f4, l_eq = self.forward_train(model, images, labels)
         l_cls = classification_loss(logits, labels)
         if (cfg.use_pos or cfg.use_neg) and step >= cfg.warmup_iterations:
             with torch.no_grad():  # the CAM of this very forward pass, on the F4 grid, label-gated
@@ -39,4 +41,6 @@ class PourIt(CamMethod):
         w = cfg.contrast_weight
         loss = total_loss(l_cls, l_pos, l_neg, step, cfg.warmup_iterations, cfg.use_pos, cfg.use_neg,
                           pos_weight=w, neg_weight=w)
-        return loss, logits, self.parts(l_cls, l_pos=l_pos, l_neg=l_neg)
+        if l_eq is None:
+            return loss, logits, self.parts(l_cls, l_pos=l_pos, l_neg=l_neg)
+        return loss + cfg.flip_equivariance * l_eq, logits, self.parts(l_cls, l_pos=l_pos, l_neg=l_neg, l_eq=l_eq)

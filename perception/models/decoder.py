@@ -2,7 +2,8 @@
 
 * :class:`LightDecoder` — every stage map projected to ``embed_dim`` channels by a
   1×1 conv, upsampled to the stage-1 grid (1/4), concatenated, fused by a 1×1 conv,
-  one liquid logit per pixel. The SegFormer "all-MLP" head, narrowed for a CPU.
+  one liquid logit per pixel. The SegFormer "all-MLP" head, narrowed for a CPU;
+  ``decoder_stride=2`` adds a stride-2 skip from the image (the stage-2 head for thin streams).
 * :class:`DenseLiquidNet` — MiT + classifier (GMP, bias-free 1×1 conv, as
   :class:`~perception.models.classifier.PourItClassifier`) + decoder + an affinity
   projection of the last blocks' self-attention: the AFA-style model. The fully
@@ -26,7 +27,12 @@ from perception.models.classifier import PourItClassifier, pooled_logits
 
 
 class LightDecoder(nn.Module):
-    def __init__(self, in_channels: tuple[int, ...], embed_dim: int = 64, dropout: float = 0.1) -> None:
+    """The SegFormer head at the stage-1 grid (1/4); with ``image_skip``, upsampled to 1/2 and fused with a
+    stride-2 conv of the image itself: a stream a few pixels wide is one or two cells of a 1/4 grid, and the
+    image's own edges say where inside those cells it is."""
+
+    def __init__(self, in_channels: tuple[int, ...], embed_dim: int = 64, dropout: float = 0.1,
+                 image_skip: bool = False, skip_dim: int = 16) -> None:
         super().__init__()
         self.proj = nn.ModuleList(nn.Conv2d(c, embed_dim, 1) for c in in_channels)
         self.fuse = nn.Sequential(
@@ -35,22 +41,39 @@ class LightDecoder(nn.Module):
             nn.ReLU(inplace=True),
         )
         self.dropout = nn.Dropout2d(dropout)
+        if image_skip:  # only then: the stride-4 head's state-dict keys stay those of the shipped checkpoints
+            self.skip = _conv_bn_relu(3, skip_dim, 3, stride=2)
+            self.refine = _conv_bn_relu(embed_dim + skip_dim, embed_dim, 3)
+        self.image_skip = image_skip
         self.head = nn.Conv2d(embed_dim, 1, 1)
 
-    def forward(self, feats: list[Tensor]) -> Tensor:
+    def forward(self, feats: list[Tensor], image: Tensor | None = None) -> Tensor:
+        """Per-pixel liquid logits (B, H/4, W/4), or (B, H/2, W/2) with the image skip (which needs ``image``)."""
         size = feats[0].shape[-2:]
         ups = [
             F.interpolate(p(f), size=size, mode="bilinear", align_corners=False) if f.shape[-2:] != size else p(f)
             for p, f in zip(self.proj, feats)
         ]
-        return self.head(self.dropout(self.fuse(torch.cat(ups, dim=1))))[:, 0]  # (B, H/4, W/4)
+        x = self.dropout(self.fuse(torch.cat(ups, dim=1)))
+        if self.image_skip:
+            if image is None:
+                raise ValueError("the stride-2 decoder needs the input image for its skip branch")
+            s = self.skip(image)
+            x = F.interpolate(x, size=s.shape[-2:], mode="bilinear", align_corners=False)
+            x = self.refine(torch.cat([x, s], dim=1))
+        return self.head(x)[:, 0]
+
+
+def _conv_bn_relu(cin: int, cout: int, k: int, stride: int = 1) -> nn.Sequential:
+    return nn.Sequential(nn.Conv2d(cin, cout, k, stride=stride, padding=k // 2, bias=False), nn.BatchNorm2d(cout),
+                         nn.ReLU(inplace=True))
 
 
 @dataclass
 class DenseOutput:
     logits: Tensor  # (B, 1) image-level liquid logit
     f4: Tensor  # (B, C, h, w) stage-4 map
-    seg: Tensor  # (B, H/4, W/4) per-pixel liquid logit
+    seg: Tensor  # (B, H/4, W/4) per-pixel liquid logit ((B, H/2, W/2) with decoder_stride 2)
     affinity: Tensor  # (B, N, N) in (0, 1), N = h*w: learned affinity between F4 positions
 
 
@@ -61,10 +84,12 @@ class DenseLiquidNet(PourItClassifier):
 
     def __init__(
         self, backbone: str = "mit_b0", last_stride: int = 1, third_stride: int = 2, embed_dim: int = 64,
-        attn_blocks: int = 2, pooling: str = "max", topk_fraction: float = 0.05,
+        attn_blocks: int = 2, pooling: str = "max", topk_fraction: float = 0.05, decoder_stride: int = 4,
     ) -> None:
         super().__init__(backbone, last_stride, pooling, topk_fraction, third_stride=third_stride)
-        self.decoder = LightDecoder(tuple(self.encoder.embed_dims), embed_dim)
+        if decoder_stride not in (2, 4):
+            raise ValueError(f"decoder_stride must be 2 or 4, got {decoder_stride!r}")
+        self.decoder = LightDecoder(tuple(self.encoder.embed_dims), embed_dim, image_skip=decoder_stride == 2)
         attention = getattr(self.encoder.stages[-1][0], "attn", None)  # MiT's; a CNN has none
         self.attn_blocks = attn_blocks
         self.attn_proj = nn.Conv2d(attention.num_heads * attn_blocks, 1, 1) if attention is not None else None
@@ -81,7 +106,7 @@ class DenseLiquidNet(PourItClassifier):
             feats, affinity = self.encoder.forward_features(x), torch.zeros(())
         f4 = feats[-1]
         logits = pooled_logits(self.classifier, f4, self.pooling, self.topk_fraction)
-        return DenseOutput(logits, f4, self.decoder(feats), affinity)
+        return DenseOutput(logits, f4, self.decoder(feats, x), affinity)
 
     @torch.no_grad()
     def score_map(self, images: Tensor, flip: bool = True) -> tuple[Tensor, Tensor]:

@@ -51,3 +51,35 @@ def test_afa_needs_mit_attention():
         make_method(TrainConfig(method="afa", backbone="cnn_s4", third_stride=1))
     assert isinstance(make_method(TrainConfig(method="cam", backbone="cnn_s4", third_stride=1)).build_model(),
                       PourItClassifier)
+
+
+@pytest.mark.parametrize("method", ["pourit", "cam", "supervised"])
+def test_every_method_but_afa_trains_on_the_cnn_through_the_loop(method, small_dataset, tmp_path):
+    import json
+
+    import numpy as np
+
+    from perception.roi import Box
+    from perception.segmenter import LearnedSegmenter
+    from perception.train import train
+
+    cfg = TrainConfig(method=method, backbone="cnn_s4", third_stride=1, image_size=48, roi=True, batch_size=4,
+                      iterations=3, warmup_iterations=1, lr_warmup_iterations=1, eval_every=3, eval_images=4)
+    ckpt = train(cfg, small_dataset, tmp_path / method, progress=False)
+    log = [json.loads(line) for line in (ckpt.parent / "log.jsonl").read_text().splitlines()]
+    assert len(log) == 3 and all(np.isfinite(r["loss"]) for r in log) and "val_mIoU" in log[-1]
+    res = LearnedSegmenter(ckpt).predict(np.zeros((256, 256, 3), np.uint8), box=Box(20, 20, 100))
+    assert res.cam.shape == (256, 256)
+
+
+def test_the_cnn_recipe_configs_parse_and_build():
+    from pathlib import Path
+
+    from perception.train_config import DEFAULT_CONFIG
+
+    names = {p.name for p in Path(DEFAULT_CONFIG).parent.glob("*_cnn.json")}
+    assert {"pourit_cnn.json", "pourit_st_cnn.json", "cam_st_cnn.json", "supervised_cnn.json"} <= names
+    for name in sorted(names):
+        cfg = TrainConfig.from_file(Path(DEFAULT_CONFIG).parent / name)
+        assert cfg.backbone == "cnn_s4" and cfg.select == "best_validation" and cfg.shared_pair_augment, name
+        make_method(cfg).build_model()  # a stage-2 method reads its teacher only when training starts

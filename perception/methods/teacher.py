@@ -1,0 +1,86 @@
+"""A stage-2 method's teacher: a trained CAM model, frozen, whose label-gated CAM becomes pseudo labels.
+
+The teacher is loaded only when training starts (:meth:`perception.methods.base.LearnedMethod.prepare`), never when
+a stage-2 checkpoint is loaded for inference: the student is self-contained, and a shipped student must load on a
+machine that does not have its teacher's run folder. Every way a teacher can be wrong is an error that names it: a
+missing file or config, a method that has no CAM, another stage-1 method than the student's row says, or another
+backbone or input than the student's (its CAM would be read on images it never saw in that form).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from torch import Tensor, nn
+
+from perception.cam import generate_cam
+from perception.checkpoint_config import read_checkpoint_config
+from perception.methods.base import CamMethod
+from perception.methods.loader import make_method
+from perception.models.mit import load_checkpoint
+from perception.train_config import TrainConfig
+
+__all__ = ["Teacher", "TEACHER_KEYS", "load_teacher", "init_from_teacher"]
+
+# what a teacher must share with its student: the architecture and the input the CAM is read on
+TEACHER_KEYS = ("backbone", "last_stride", "third_stride", "image_size", "roi", "roi_margin")
+
+
+@dataclass
+class Teacher:
+    """The frozen stage-1 model (eval mode, no gradients) and the method that reads its CAM."""
+
+    method: CamMethod
+    model: nn.Module
+    path: Path
+
+    @torch.no_grad()
+    def cam(self, images: Tensor, labels: Tensor) -> Tensor:
+        """(B, H, W) CAM in [0, 1] of each image itself, flip-max'ed, gated by its image-level label."""
+        return generate_cam(self.model, images, flip=True, gate="label", labels=labels, cam_fn=self.method.cam_fn)[0]
+
+    def to(self, device: torch.device | str) -> Teacher:
+        self.model.to(device)
+        return self
+
+
+def load_teacher(cfg: TrainConfig, teacher_class: type[CamMethod] = CamMethod) -> Teacher:
+    """The teacher ``cfg.teacher_checkpoint`` names, checked against the student's config ``cfg``."""
+    if cfg.teacher_checkpoint is None:
+        raise ValueError(f"method {cfg.method!r} trains on a teacher's pseudo labels: set config teacher_checkpoint "
+                         "to a stage-1 model.pt")
+    path = Path(cfg.teacher_checkpoint)
+    where = f"teacher_checkpoint {str(path)!r}"
+    if not path.is_file():
+        raise ValueError(f"{where} not found: train the stage-1 model first (`pourit train --method pourit` or "
+                         "`--method cam`) and name its model.pt")
+    tcfg = read_checkpoint_config(path, f"{where}:")
+    method = make_method(tcfg)
+    if not isinstance(method, teacher_class):
+        raise ValueError(f"{where} is a {tcfg.method!r} model ({type(method).__name__}); method {cfg.method!r} "
+                         f"needs a {teacher_class.__name__} teacher")
+    bad = [f"{k} {getattr(tcfg, k)!r} there vs {getattr(cfg, k)!r} here" for k in TEACHER_KEYS
+           if getattr(tcfg, k) != getattr(cfg, k)]
+    if bad:
+        raise ValueError(f"{where} does not fit this config: {'; '.join(bad)}")
+    with torch.random.fork_rng(devices=[]):  # building it must not move the student's random streams
+        model = method.build_model()
+    load_checkpoint(model, path)
+    model.eval().requires_grad_(False)
+    return Teacher(method, model, path)
+
+
+def init_from_teacher(student: nn.Module, teacher: Teacher) -> None:
+    """Start the student's encoder and classifier as the teacher's; only its extra heads (decoder...) start fresh."""
+    own, theirs = student.state_dict(), teacher.model.state_dict()
+    missing = set(own) - set(theirs)
+    unexpected = set(theirs) - set(own)
+    fresh = {k for k in missing if k.split(".")[0] in getattr(student, "extra_heads", ())}
+    shapes = [k for k in set(own) & set(theirs) if own[k].shape != theirs[k].shape]
+    if unexpected or missing - fresh or shapes:
+        raise ValueError(f"teacher_checkpoint {str(teacher.path)!r} cannot start a {type(student).__name__}: "
+                         f"missing {sorted(missing - fresh)}, unexpected {sorted(unexpected)}, shapes {sorted(shapes)} "
+                         "(or set config student_init 'scratch')")
+    student.load_state_dict({**own, **theirs}, strict=True)

@@ -1,0 +1,131 @@
+"""Stage 2 (self-training on a frozen CAM teacher): training, loading, the pseudo labels' sources, bad teachers."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+import perception.registry as registry
+from perception.factory import make_perception
+from perception.methods.loader import make_method
+from perception.methods.self_training import SelfTraining
+from perception.roi import Box
+from perception.segmenter import LearnedSegmenter
+from perception.train import TrainConfig, train
+
+BASE = dict(image_size=48, batch_size=4, iterations=2, warmup_iterations=1, lr_warmup_iterations=1, eval_every=2,
+            eval_images=4, threads=1, roi=True, third_stride=1)
+CNN, MIT = dict(backbone="cnn_s4"), dict(backbone="mit_b0")
+
+
+def _log(run: Path) -> list[dict]:
+    return [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
+
+
+@pytest.fixture(scope="module")
+def teachers(small_dataset, tmp_path_factory) -> dict[str, Path]:
+    """Tiny stage-1 runs: plain CAM on the CNN, PourIt! on MiT-B0, and a supervised (dense, no CAM) model."""
+    root = tmp_path_factory.mktemp("teachers")
+    runs = {"cam_cnn": dict(method="cam", **CNN), "pourit_mit": dict(method="pourit", **MIT),
+            "supervised_cnn": dict(method="supervised", **CNN)}
+    return {k: train(TrainConfig(**BASE, **kw), small_dataset, root / k, progress=False) for k, kw in runs.items()}
+
+
+def _student(teacher: Path, **kw) -> TrainConfig:
+    return TrainConfig(**{**BASE, "iterations": 3, "eval_every": 3, "teacher_checkpoint": str(teacher), **kw})
+
+
+@pytest.mark.parametrize("method, teacher, arch, extra", [
+    ("cam_st", "cam_cnn", CNN, {}),
+    ("cam_st", "cam_cnn", CNN, dict(decoder_stride=2, student_init="scratch")),
+    ("pourit_st", "pourit_mit", MIT, {}),
+])
+def test_stage_2_trains_on_either_backbone_and_loads_without_its_teacher(small_dataset, teachers, tmp_path, method,
+                                                                          teacher, arch, extra):
+    cfg = _student(teachers[teacher], method=method, **arch, **extra)
+    ckpt = train(cfg, small_dataset, tmp_path / "st", progress=False)
+    log = _log(ckpt.parent)
+    assert [r["step"] for r in log] == [0, 1, 2] and "val_mIoU" in log[-1]
+    assert all(r["l_seg"] > 0 and 0 < r["pseudo_liquid"] < 1 and r["loss"] > r["l_cls"] for r in log)
+    copy = tmp_path / "shipped"  # the student alone, as it would ship: no teacher on this machine
+    copy.mkdir()
+    shutil.copyfile(ckpt, copy / "student.pt")
+    (copy / "student.json").write_text((ckpt.parent / "config.json").read_text())
+    seg = LearnedSegmenter(copy / "student.pt")
+    assert isinstance(seg.method, SelfTraining) and seg.method.teacher is None
+    res = seg.predict(np.full((256, 256, 3), 90, np.uint8), box=Box(40, 40, 120))
+    assert res.cam.shape == (256, 256) and 0.0 <= res.score <= 1.0
+
+
+def test_the_student_starts_as_its_teacher(teachers):
+    method = make_method(_student(teachers["cam_cnn"], method="cam_st", **CNN))
+    model = method.build_model()
+    method.prepare(model)
+    teacher = method.teacher.model.state_dict()
+    own = model.state_dict()
+    assert all(torch.equal(own[k], v) for k, v in teacher.items())
+    assert any(k.startswith("decoder.") for k in own) and not any(k.startswith("decoder.") for k in teacher)
+    assert not method.teacher.model.training and not any(p.requires_grad for p in method.teacher.model.parameters())
+
+
+def test_pseudo_labels_come_from_each_image_alone(small_dataset, teachers):
+    """A positive's labels do not change with what else is in the batch (its twin included): no pixel comparison."""
+    from perception.data import LiquidClassificationDataset
+    from perception.roi import RoiSpec
+
+    method = make_method(_student(teachers["cam_cnn"], method="cam_st", pseudo_low=0.3, pseudo_high=0.6, **CNN))
+    method.prepare(method.build_model())
+    ds = LiquidClassificationDataset(small_dataset, "train", augment=False, roi=RoiSpec(), roi_size=48)
+    pos = next(i for i, r in enumerate(ds.records) if r["label"] == 1)
+    twin = next(i for i, r in enumerate(ds.records) if r["file"] == ds.records[pos]["pair"])
+    images = torch.stack([ds[pos]["image"], ds[twin]["image"]])
+    labels = torch.tensor([1.0, 0.0])
+    together = method.targets(images, labels)
+    alone = method.targets(images[:1], labels[:1])
+    assert torch.equal(together[:1], alone)
+    assert (together[1] == 0).all()  # a negative is all background
+    assert set(together[0].unique().tolist()) <= {0, 1, 255}
+
+
+def test_bad_teachers_are_named(small_dataset, teachers, tmp_path):
+    cnn_cam = teachers["cam_cnn"]
+    with pytest.raises(ValueError, match="stage 2.*teacher_checkpoint"):
+        make_method(TrainConfig(method="cam_st", **{**BASE, **CNN}))
+    with pytest.raises(ValueError, match="teacher_checkpoint.*'pourit'.*no teacher"):
+        make_method(TrainConfig(method="pourit", teacher_checkpoint=str(cnn_cam), **{**BASE, **CNN}))
+    cases = [
+        (dict(method="cam_st", teacher_checkpoint=str(tmp_path / "none.pt"), **CNN), r"none\.pt.*not found"),
+        (dict(method="pourit_st", **CNN), "is a 'cam' model.*PourIt teacher"),
+        (dict(method="cam_st", teacher_checkpoint=str(teachers["supervised_cnn"]), **CNN),
+         "is a 'supervised' model.*PlainCam teacher"),
+        (dict(method="cam_st", teacher_checkpoint=str(teachers["pourit_mit"]), **CNN), "is a 'pourit' model"),
+        (dict(method="pourit_st", teacher_checkpoint=str(teachers["pourit_mit"]), **CNN),
+         "backbone 'mit_b0' there vs 'cnn_s4' here"),
+        (dict(method="cam_st", image_size=64, **CNN), "image_size 48 there vs 64 here"),
+    ]
+    for kw, match in cases:
+        cfg = _student(cnn_cam, **kw)
+        with pytest.raises(ValueError, match=match):
+            train(cfg, small_dataset, tmp_path / "bad", progress=False, overwrite=True)
+    lone = tmp_path / "lone"
+    lone.mkdir()
+    shutil.copyfile(cnn_cam, lone / "teacher.pt")  # a model without its config
+    with pytest.raises(ValueError, match="teacher_checkpoint.*config.*not found"):
+        train(_student(lone / "teacher.pt", method="cam_st", **CNN), small_dataset, tmp_path / "bad",
+              progress=False, overwrite=True)
+    for key, value in (("pseudo_low", 0.8), ("student_init", "imagenet"), ("decoder_stride", 8)):
+        with pytest.raises(ValueError, match=f"{key}.*{value!r}"):
+            dataclasses.replace(_student(cnn_cam, method="cam_st", **CNN), **{key: value})
+
+
+def test_a_missing_shipped_stage_2_checkpoint_is_a_clear_error(monkeypatch, tmp_path):
+    assert {"pourit_st", "cam_st"} <= set(registry.SHIPPED)
+    monkeypatch.setitem(registry.SHIPPED, "pourit_st", tmp_path / "pourit_st_b0.pt")
+    with pytest.raises(ValueError, match=r"pourit_st_b0\.pt.*pourit train --method pourit_st"):
+        make_perception("pourit_st")
