@@ -28,6 +28,7 @@ from perception.output_files import atomic_output, check_writable, check_writabl
 from pourit_gym.registration import ENV_ID_BY_MOTION, MAX_EPISODE_STEPS, MOTION_LABELS
 
 BENCH_METHODS = ("pose_only", "afa", "pourit", "cam", "flow", "supervised", "oracle", "true_distance")  # rows
+# (the MiT-B0 one-stage rows, pourit_paper / cam_mit / supervised_mit, are in benchmarks.pouring_success)
 
 
 class UserError(Exception):
@@ -311,7 +312,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--video", type=Path, default=Path("pour.mp4"), help="output .mp4 (or .png for a contact strip)")
     p.add_argument("--scene", default="static", choices=sorted(ENV_ID_BY_MOTION), help="target motion")
     p.add_argument("--policy", default="servo", help="pose_only or servo")
-    p.add_argument("--perception", default="pourit", help=perception_help)
+    p.add_argument("--perception", default="pourit_st", help=perception_help)
     p.add_argument("--seed", type=int, default=0, help="episode seed")
     p.add_argument("--scene-file", type=Path, default=None, help="JSON scene file with your own assets")
     p.set_defaults(func=cmd_demo)

@@ -47,15 +47,20 @@ class Method:
 
 METHODS: dict[str, Method] = {
     "pose_only": Method("pose_only", "none", "Pose only (SAR-Net style)", (66.7, 53.3, 40.0)),
-    "afa": Method("servo", "afa", "AFA-style feedback", (60.0, 46.7, 33.3)),
-    "pourit": Method("servo", "pourit", "PourIt! feedback", (93.3, 73.3, 60.0)),
-    "cam": Method("servo", "cam", "Plain-CAM feedback"),
+    "afa": Method("servo", "afa", "AFA-style feedback (MiT-B0)", (60.0, 46.7, 33.3)),
+    "pourit_paper": Method("servo", "pourit", "PourIt! paper recipe feedback (MiT-B0, one stage)"),
+    "pourit": Method("servo", "pourit_st", "PourIt! feedback (CNN, CAM + contrast, then stage 2)", (93.3, 73.3, 60.0)),
+    "cam": Method("servo", "cam_st", "CAM + stage 2 feedback (CNN)"),
+    "cam_mit": Method("servo", "cam", "Plain-CAM feedback (MiT-B0, one stage)"),
     "flow": Method("servo", "flow", "Optical-flow feedback"),
-    "supervised": Method("servo", "supervised", "Fully supervised mask feedback"),
+    "supervised": Method("servo", "supervised_cnn", "Fully supervised mask feedback (CNN)"),
+    "supervised_mit": Method("servo", "supervised", "Fully supervised mask feedback (MiT-B0)"),
     "oracle": Method("servo", "oracle", "Oracle-mask feedback"),
     "true_distance": Method("servo", "true_distance", "True-distance feedback (no perception)"),
 }
-DEFAULT_METHODS = tuple(METHODS)
+# the table's rows: the paper's baselines and recipe, the two-stage methods, and the references
+DEFAULT_METHODS = ("pose_only", "afa", "pourit_paper", "pourit", "cam", "flow", "supervised", "oracle",
+                   "true_distance")
 
 
 def run_table(

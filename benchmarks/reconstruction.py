@@ -13,7 +13,7 @@ source's stream plane, paper Sec. 3.5) and compared with the true particles:
 
 Rows: (a) ground-truth mask + true poses, (b) ground-truth mask + pose-stub
 poses (what the env's ``perception="oracle"`` sees), (c) the shipped PourIt! model's
-mask + pose-stub poses (``perception="pourit"``), when its checkpoint is there.
+mask + pose-stub poses (``perception="pourit_st"``, the shipped PourIt!), when its checkpoint is there.
 Target for (a): median point error ≤ 5 mm and median distance error ≤ 5 mm.
 """
 
@@ -29,7 +29,7 @@ import numpy as np
 from perception.factory import make_perception
 from perception.geometry import liquid_to_target_distance
 from perception.output_files import write_text_atomic
-from perception.registry import SHIPPED
+from perception.registry import POURIT, SHIPPED
 from policies import PoseOnlyPourer
 from pourit_gym.env import PourEnv
 from pourit_gym.liquid_distance import estimated_mouth_center, lift_stream
@@ -138,8 +138,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
     parser.add_argument("--json", type=Path, default=None, help="write the results as JSON here")
     args = parser.parse_args(argv)
     segmenter = None
-    if SHIPPED["pourit"].is_file():
-        segmenter = make_perception("pourit")
+    if SHIPPED[POURIT].is_file():
+        segmenter = make_perception(POURIT)
     rows = summarise(collect(args.episodes, args.seed, segmenter))
     print(f"3D stream reconstruction, {args.episodes} pours (seeds {args.seed}..), {platform.machine()}")
     print("| row | stream point error median / p90 (mm) | distance error median (mm) | frames |")

@@ -35,7 +35,8 @@ SPLITS = ("test_seen", "test_unseen")  # the table's columns by default
 SCORED_SPLITS = (*SPLITS, "validation")  # validation: where choices are made, scored on request
 LABELS = {**PERCEPTIONS, "no_pos": "PourIt! without L_pos (Tab. 4)", "no_neg": "PourIt! without L_neg (Tab. 4)",
           "pourit_w1": "PourIt! with the paper's contrast weight 1"}
-DEFAULT_METHODS = ("supervised", "pourit", "afa", "cam", "flow")  # the paper's Tab. 1 order
+# the CNN two-stage rows, then the MiT-B0 one-stage rows in the paper's Tab. 1 order
+DEFAULT_METHODS = ("supervised_cnn", "pourit_st", "cam_st", "supervised", "pourit", "afa", "cam", "flow")
 
 
 def make_segmenter(name: str, checkpoints: dict[str, str]):

@@ -2,16 +2,19 @@
 
     python -m benchmarks.sim_speed --episodes 6 --json results/sim_speed.json
 
-Three loops, each running the pose-only pourer over the same seeded episodes:
+Four loops, each running the pose-only pourer over the same seeded episodes (it ignores what perception says,
+so every loop steps the same episode):
 
 (a) physics only — ``env.step`` with ``perception="none"`` and no rendering
     (robot dynamics, IK, liquid particles);
 (b) physics + rendering — (a) plus one 256² camera frame per 10 Hz control step
     (TinyRenderer, textured backdrop, liquid compositing, ground-truth mask);
 (c) full loop — ``env.step`` with ``perception="oracle"`` (render, mask,
-    skeleton, ray–plane lifting, distance) every step.
+    skeleton, ray–plane lifting, distance) every step;
+(d) full loop with the shipped PourIt! — ``perception="pourit_st"``: the learned model
+    predicts the mask of every frame (the closed loop a user runs).
 
-Targets on the 2-core reference machine: (a) ≥ 10×, (b) ≥ 3×, (c) ≥ 2× real time.
+Targets on the 2-core reference machine: (a) ≥ 10×, (b) ≥ 3×, (c) and (d) ≥ 2× real time.
 """
 
 from __future__ import annotations
@@ -26,13 +29,15 @@ import gymnasium as gym
 
 import pourit_gym  # noqa: F401
 from perception.output_files import write_text_atomic
+from perception.registry import POURIT
 from policies import PoseOnlyPourer, PourerConfig
 
-TARGETS = {"physics": 10.0, "physics+render": 3.0, "full_oracle": 2.0}
+TARGETS = {"physics": 10.0, "physics+render": 3.0, "full_oracle": 2.0, "full_pourit": 2.0}
+PERCEPTION = {"full_oracle": "oracle", "full_pourit": POURIT}  # the others perceive nothing
 
 
 def measure(mode: str, env_id: str, episodes: int, seed: int) -> dict:
-    perception = "oracle" if mode == "full_oracle" else "none"
+    perception = PERCEPTION.get(mode, "none")
     env = gym.make(env_id, perception=perception)
     sim = env.unwrapped
     policy = PoseOnlyPourer(PourerConfig(control_hz=sim.control_hz))

@@ -23,11 +23,15 @@ class PerceptionEntry:
 
     ``learned`` entries point at a method class (trained by ``pourit train``, loaded from a checkpoint by
     :class:`perception.segmenter.LearnedSegmenter`); the others at a segmenter class built with keyword arguments.
+    A learned name is a method *and* its shipped checkpoint (``checkpoint``, a file in ``perception/checkpoints``);
+    the training config beside it says the backbone, so two names may share a method class (the supervised upper
+    bound on MiT-B0 and on the CNN).
     """
 
     label: str
     entry_point: str  # "package.module:Attribute"
     learned: bool = True
+    checkpoint: str | None = None  # default: NAME_b0.pt
 
     def load(self) -> Any:
         """Import and return the object the entry point names."""
@@ -46,12 +50,18 @@ REGISTRY: dict[str, PerceptionEntry] = {
     "afa": PerceptionEntry("AFA-style (PAR + learned affinity)", "perception.methods.afa:Afa"),
     "supervised": PerceptionEntry("Fully supervised (upper bound)", "perception.methods.supervised:Supervised"),
     "pourit_st": PerceptionEntry("PourIt! + stage 2 (self-training)",
-                                 "perception.methods.self_training:PourItSelfTraining"),
-    "cam_st": PerceptionEntry("CAM + stage 2 (self-training)", "perception.methods.self_training:CamSelfTraining"),
+                                 "perception.methods.self_training:PourItSelfTraining", checkpoint="pourit_st_cnn.pt"),
+    "cam_st": PerceptionEntry("CAM + stage 2 (self-training)", "perception.methods.self_training:CamSelfTraining",
+                              checkpoint="cam_st_cnn.pt"),
+    "supervised_cnn": PerceptionEntry("Fully supervised on the CNN (upper bound)",
+                                      "perception.methods.supervised:Supervised", checkpoint="supervised_cnn.pt"),
     "flow": PerceptionEntry("Optical flow (DIS)", "perception.flow:FlowSegmenter", learned=False),
 }
 
 CHECKPOINTS = Path(__file__).parent / "checkpoints"
+# The PourIt! to steer by: CAM + feature contrast on the CNN, then stage 2. "pourit" stays the paper's recipe
+# (MiT-B0, CAM + L_pos + L_neg, no second stage), the row that shows what the paper's method does here.
+POURIT = "pourit_st"
 
 
 def learned_methods() -> tuple[str, ...]:
@@ -63,7 +73,8 @@ def learned_methods() -> tuple[str, ...]:
 PERCEPTIONS: dict[str, str] = {name: entry.label for name, entry in REGISTRY.items()}
 LEARNED_METHODS: tuple[str, ...] = learned_methods()
 # the learned ones' shipped checkpoints (each with its training config beside it as .json)
-SHIPPED: dict[str, Path] = {name: CHECKPOINTS / f"{name}_b0.pt" for name in LEARNED_METHODS}
+SHIPPED: dict[str, Path] = {name: CHECKPOINTS / (REGISTRY[name].checkpoint or f"{name}_b0.pt")
+                            for name in LEARNED_METHODS}
 
 
 def entry(name: str) -> PerceptionEntry:

@@ -27,7 +27,8 @@ from perception.train import TrainConfig, train
 
 ROOT = Path(__file__).resolve().parents[2]
 PARTS = {"l_cls", "l_pos", "l_neg", "l_aff", "l_seg"}
-DENSE = {"pourit": False, "cam": False, "afa": True, "supervised": True, "pourit_st": True, "cam_st": True}
+DENSE = {"pourit": False, "cam": False, "afa": True, "supervised": True, "pourit_st": True, "cam_st": True,
+         "supervised_cnn": True}
 STAGE_1 = sorted(n for n in DENSE if not n.endswith("_st"))  # stage 2 needs a trained teacher: test_self_training
 SMALL = dict(image_size=64, batch_size=4, warmup_iterations=1, threads=1)
 
@@ -74,7 +75,7 @@ def test_each_method_builds_its_model_and_returns_its_losses(name):
     torch.manual_seed(0)
     method = make_method(TrainConfig(method=name, **SMALL))
     assert type(method) is load_method(name)
-    assert method.dense is DENSE[name] and method.reads_train_masks is (name == "supervised")
+    assert method.dense is DENSE[name] and method.reads_train_masks is name.startswith("supervised")
     model = method.build_model()
     assert type(model) is (DenseLiquidNet if DENSE[name] else PourItClassifier)
     assert method.to("cpu") is method
