@@ -58,9 +58,10 @@ METHODS: dict[str, Method] = {
     "oracle": Method("servo", "oracle", "Oracle-mask feedback"),
     "true_distance": Method("servo", "true_distance", "True-distance feedback (no perception)"),
 }
-# the table's rows: the paper's baselines and recipe, the two-stage methods, and the references
-DEFAULT_METHODS = ("pose_only", "afa", "pourit_paper", "pourit", "cam", "flow", "supervised", "oracle",
-                   "true_distance")
+# the table's rows (the honest-benchmark issue's): the paper's baselines, the shipped PourIt!, the two-stage CAM,
+# flow, the supervised bound and the references; the MiT-B0 one-stage rows (pourit_paper, cam_mit,
+# supervised_mit) on request, --methods
+DEFAULT_METHODS = ("pose_only", "afa", "pourit", "cam", "flow", "supervised", "oracle", "true_distance")
 
 
 def run_table(
