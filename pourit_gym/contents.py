@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 
 from .camera import Camera
+from .compositing import padded_box, paste, refract
 from .containers import interior_points
 from .scene_config import ContainerSpec, LiquidSpec
 
@@ -53,11 +54,11 @@ class HeldLiquid:
 
     def points(self) -> tuple[np.ndarray, np.ndarray]:
         """World points of the liquid (M, 3) and which of them lie on the free surface (M,) bool."""
-        world = self.position + self.shape.points @ self.rotation.T
-        n = world.shape[0]
+        n = self.shape.points.shape[0]
         k = min(int(round(self.volume / self.shape.cell)), n)
-        if k <= 0:
-            return world[:0], np.zeros(0, bool)
+        if k <= 0:  # an empty container (the empty twin, a tap scene's source): nothing to transform
+            return np.zeros((0, 3)), np.zeros(0, bool)
+        world = self.position + self.shape.points @ self.rotation.T
         height = world[:, 2]
         level = np.partition(height, k - 1)[k - 1] if k < n else float(height.max())
         inside = height <= level
@@ -74,19 +75,21 @@ class ContentsLayer:
     depth: np.ndarray  # (H, W) float32: nearest liquid depth, inf where none
 
 
-def _splat(camera: Camera, points: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """Per-pixel nearest depth of ``points`` (inf where none)."""
+def _splat(camera: Camera, points: np.ndarray, surface: np.ndarray,
+           shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Per-pixel nearest depth of ``points`` (inf where none), and which pixels a ``surface`` point falls in:
+    one projection for both."""
     h, w = shape
-    depth = np.full(h * w, np.inf, np.float32)
-    if points.shape[0] == 0:
-        return depth.reshape(h, w)
     uv, z = camera.project(points)
     u = np.rint(uv[:, 0])
     v = np.rint(uv[:, 1])
     ok = (z > camera.near) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
     idx = v[ok].astype(np.int64) * w + u[ok].astype(np.int64)
+    depth = np.full(h * w, np.inf, np.float32)
     np.minimum.at(depth, idx, z[ok].astype(np.float32))
-    return depth.reshape(h, w)
+    top = np.zeros(h * w, bool)
+    top[idx[surface[ok]]] = True
+    return depth.reshape(h, w), top.reshape(h, w)
 
 
 def draw_contents(camera: Camera, scene_depth: np.ndarray, held: HeldLiquid) -> ContentsLayer | None:
@@ -94,8 +97,7 @@ def draw_contents(camera: Camera, scene_depth: np.ndarray, held: HeldLiquid) -> 
     points, surface = held.points()
     if points.shape[0] == 0:
         return None
-    shape = scene_depth.shape
-    raw = _splat(camera, points, shape)
+    raw, top = _splat(camera, points, surface, scene_depth.shape)
     hit = np.isfinite(raw)
     if not hit.any():
         return None
@@ -106,7 +108,6 @@ def draw_contents(camera: Camera, scene_depth: np.ndarray, held: HeldLiquid) -> 
     visible = solid & (depth < scene_depth + 0.002)
     if not visible.any():
         return None
-    top = np.isfinite(_splat(camera, points[surface], shape))
     top = cv2.dilate(top.astype(np.uint8), _KERNEL).astype(bool) & visible
     coverage = cv2.GaussianBlur(visible.astype(np.float32), (3, 3), 0.6)
     return ContentsLayer(coverage, cv2.GaussianBlur(top.astype(np.float32), (3, 3), 0.8), depth)
@@ -120,28 +121,17 @@ def bulk_opacity(liquid: LiquidSpec) -> float:
 def composite_contents(rgb: np.ndarray, layer: ContentsLayer, liquid: LiquidSpec) -> np.ndarray:
     """Blend the contents over ``rgb``: the liquid column refracts what is behind it like a lens, tints it by the
     liquid's colour, covers it by the bulk opacity, and its free surface reflects light."""
-    ys, xs = np.nonzero(layer.coverage > 0)
-    if ys.size == 0:
+    box = padded_box(layer.coverage > 0, pad=4)
+    if box is None:
         return rgb
-    pad = 4
-    y0, y1 = max(ys.min() - pad, 0), min(ys.max() + pad + 1, rgb.shape[0])
-    x0, x1 = max(xs.min() - pad, 0), min(xs.max() + pad + 1, rgb.shape[1])
-    img = rgb[y0:y1, x0:x1].astype(np.float32) / 255.0
-    alpha = layer.coverage[y0:y1, x0:x1]
-    top = layer.surface[y0:y1, x0:x1][..., None]
-    lens = cv2.GaussianBlur(alpha, (0, 0), 2.0)
-    gx = cv2.Sobel(lens, cv2.CV_32F, 1, 0, ksize=3)
-    gy = cv2.Sobel(lens, cv2.CV_32F, 0, 1, ksize=3)
-    yy, xx = np.mgrid[0 : y1 - y0, 0 : x1 - x0].astype(np.float32)
-    k = 2.0 * liquid.refraction
-    behind = cv2.remap(img, xx - k * gx, yy - k * gy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    img = rgb[box].astype(np.float32) / 255.0
+    alpha = layer.coverage[box]
+    top = layer.surface[box][..., None]
+    behind = refract(img, cv2.GaussianBlur(alpha, (0, 0), 2.0), 2.0 * liquid.refraction)
     color = np.asarray(liquid.color, np.float32)
     op = bulk_opacity(liquid)
     transmitted = behind * (0.5 + 0.5 * color) * 0.94
     body = color * 0.8
     liquid_rgb = (1.0 - op) * transmitted + op * body
     liquid_rgb = liquid_rgb * (1.0 - 0.35 * top) + top * (0.35 * (0.55 + 0.45 * color))  # reflecting surface
-    out = img * (1.0 - alpha[..., None]) + liquid_rgb * alpha[..., None]
-    result = rgb.copy()
-    result[y0:y1, x0:x1] = np.clip(out * 255.0 + 0.5, 0, 255).astype(np.uint8)
-    return result
+    return paste(rgb, box, img * (1.0 - alpha[..., None]) + liquid_rgb * alpha[..., None])

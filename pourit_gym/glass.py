@@ -20,6 +20,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from .compositing import padded_box, paste, refract
+
 EDGE_PX = 2.5  # how far from a silhouette or rim edge the darkening reaches
 DEPTH_EDGE = 0.01  # m: a depth jump this large between neighbouring glass pixels is a rim seen edge-on
 LENS_PX = 3.0  # background displacement at the silhouette
@@ -65,18 +67,11 @@ def composite_glass(
     """``rgb`` seen through the glass where ``front`` (glass nearer than anything else); ``tints`` by body id."""
     if not front.any():
         return rgb
-    ys, xs = np.nonzero(glass_seg >= 0)
-    pad = 4
-    y0, y1 = max(ys.min() - pad, 0), min(ys.max() + pad + 1, rgb.shape[0])
-    x0, x1 = max(xs.min() - pad, 0), min(xs.max() + pad + 1, rgb.shape[1])
-    crop = (slice(y0, y1), slice(x0, x1))
+    crop = padded_box(glass_seg >= 0, pad=4)  # front is inside the glass pixels, so not None
     seg = glass_seg[crop]
     img = rgb[crop].astype(np.float32) / 255.0
     silhouette = cv2.GaussianBlur((seg >= 0).astype(np.float32), (0, 0), 1.5)
-    gx = cv2.Sobel(silhouette, cv2.CV_32F, 1, 0, ksize=3)
-    gy = cv2.Sobel(silhouette, cv2.CV_32F, 0, 1, ksize=3)
-    yy, xx = np.mgrid[0 : y1 - y0, 0 : x1 - x0].astype(np.float32)
-    behind = cv2.remap(img, xx + LENS_PX * gx, yy + LENS_PX * gy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    behind = refract(img, silhouette, -LENS_PX)  # sampled inwards: the walls magnify what is behind them
     tint = np.ones(img.shape, np.float32)
     for body, color in tints.items():
         tint[seg == body] = 0.72 + 0.28 * np.asarray(color, np.float32)
@@ -84,7 +79,4 @@ def composite_glass(
     shade = glass_rgb[crop].astype(np.float32).mean(-1, keepdims=True) / 255.0  # the light falling on the glass
     shine = _highlight(seg)[..., None] * np.clip(shade / 0.8, 0.5, 1.2)
     through = behind * tint * 0.92 * (1.0 - 0.6 * edges) + shine
-    out = np.where(front[crop][..., None], through, img)
-    result = rgb.copy()
-    result[crop] = np.clip(out * 255.0 + 0.5, 0, 255).astype(np.uint8)
-    return result
+    return paste(rgb, crop, np.where(front[crop][..., None], through, img))

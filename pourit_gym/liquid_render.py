@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 
 from .camera import Camera
+from .compositing import padded_box, paste, refract
 from .scene_config import LiquidSpec
 
 MAX_GAP = 0.03  # m: consecutive units farther apart are drawn as separate drops
@@ -80,20 +81,13 @@ def draw_stream(
 
 def composite_liquid(rgb: np.ndarray, coverage: np.ndarray, liquid: LiquidSpec) -> np.ndarray:
     """Blend a liquid of ``liquid``'s colour/opacity over ``rgb`` where ``coverage`` > 0."""
-    ys, xs = np.nonzero(coverage > 0)
-    if ys.size == 0:
+    box = padded_box(coverage > 0, pad=6)
+    if box is None:
         return rgb
-    pad = 6
-    y0, y1 = max(ys.min() - pad, 0), min(ys.max() + pad + 1, rgb.shape[0])
-    x0, x1 = max(xs.min() - pad, 0), min(xs.max() + pad + 1, rgb.shape[1])
-    img = rgb[y0:y1, x0:x1].astype(np.float32) / 255.0
-    alpha = coverage[y0:y1, x0:x1]
+    img = rgb[box].astype(np.float32) / 255.0
+    alpha = coverage[box]
     thick = cv2.GaussianBlur(alpha, (5, 5), 1.2)
-    gx = cv2.Sobel(thick, cv2.CV_32F, 1, 0, ksize=3)
-    gy = cv2.Sobel(thick, cv2.CV_32F, 0, 1, ksize=3)
-    yy, xx = np.mgrid[0 : y1 - y0, 0 : x1 - x0].astype(np.float32)
-    k = liquid.refraction
-    behind = cv2.remap(img, xx - k * gx, yy - k * gy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    behind = refract(img, thick, liquid.refraction)
     color = np.asarray(liquid.color, np.float32)
     transmitted = behind * (0.55 + 0.45 * color) * 0.97
     body = color * (0.7 + 0.35 * thick[..., None])
@@ -101,7 +95,4 @@ def composite_liquid(rgb: np.ndarray, coverage: np.ndarray, liquid: LiquidSpec) 
     fresnel = (1.0 - thick)[..., None] * alpha[..., None] * 0.18 * (1.0 - op)
     highlight = (np.clip((thick - 0.85) / 0.15, 0, 1) * (0.12 + 0.08 * op))[..., None]
     liquid_rgb = (1.0 - op) * transmitted + op * body - fresnel + highlight
-    out = img * (1.0 - alpha[..., None]) + liquid_rgb * alpha[..., None]
-    result = rgb.copy()
-    result[y0:y1, x0:x1] = np.clip(out * 255.0 + 0.5, 0, 255).astype(np.uint8)
-    return result
+    return paste(rgb, box, img * (1.0 - alpha[..., None]) + liquid_rgb * alpha[..., None])
