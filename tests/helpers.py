@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+import os
+import signal
 from pathlib import Path
 
 import gymnasium as gym
@@ -44,3 +47,25 @@ def make_small_dataset(out: Path, workers: int) -> Path:
 
     collect(out, CollectConfig.small(), driver=PoseOnlyPourer, workers=workers)
     return out
+
+
+def rerun_log(run: Path) -> list[dict]:
+    """A training run's log without its wall-clock field: everything a rerun must give again."""
+    lines = (run / "log.jsonl").read_text().splitlines()
+    return [{k: v for k, v in json.loads(line).items() if k != "elapsed_s"} for line in lines]
+
+
+def interrupt_training_at(monkeypatch, method_cls: type, step: int, how: str = "hard") -> None:
+    """Ctrl-C during iteration ``step`` of a ``method_cls`` training: ``hard`` raises there; ``sigint`` sends the
+    signal (the loop defers it). ``monkeypatch.undo()`` lets the next run train normally."""
+    real = method_cls.losses
+
+    def losses(self, model, batch, s):
+        if s == step:
+            if how == "hard":
+                raise KeyboardInterrupt
+            os.kill(os.getpid(), signal.SIGINT)
+        return real(self, model, batch, s)
+
+    monkeypatch.setattr(method_cls, "losses", losses)
+

@@ -20,6 +20,7 @@ from perception.methods.loader import make_method
 from perception.models.mit import load_checkpoint
 from perception.train import TrainConfig, evaluate_score_maps, train
 from perception.train_state import TrainingInterrupted
+from tests.helpers import interrupt_training_at, rerun_log
 
 TINY = dict(method="cam", backbone="cnn_s4", third_stride=1, image_size=48, batch_size=4, iterations=8,
             warmup_iterations=2, lr_warmup_iterations=1, eval_every=2, eval_images=6, threads=1, roi=True)
@@ -47,18 +48,13 @@ def without_validation(small_dataset, tmp_path) -> Path:
     return root
 
 
-def _log(run: Path) -> list[dict]:
-    return [{k: v for k, v in json.loads(line).items() if k != "elapsed_s"}
-            for line in (run / "log.jsonl").read_text().splitlines()]
-
-
 def _same_weights(a: Path, b: Path) -> bool:
     sa, sb = torch.load(a, weights_only=True), torch.load(b, weights_only=True)
     return sa.keys() == sb.keys() and all(torch.equal(sa[k], sb[k]) for k in sa)
 
 
 def _evals(run: Path) -> list[dict]:
-    return [r for r in _log(run) if "val_mIoU" in r]
+    return [r for r in rerun_log(run) if "val_mIoU" in r]
 
 
 def test_best_validation_keeps_the_best_and_the_last(with_validation, tmp_path, monkeypatch):
@@ -105,7 +101,8 @@ def test_selection_changes_no_training_and_model_pt_scores_what_it_says(with_val
 
 def test_without_a_validation_split_training_monitors_test_seen_and_cannot_select(without_validation, tmp_path):
     run = train(TrainConfig(**{**TINY, "iterations": 2}), without_validation, tmp_path / "run", progress=False).parent
-    assert all("val_split" not in r for r in _log(run)) and "val_mIoU" in _log(run)[-1]  # as every earlier run
+    log = rerun_log(run)
+    assert all("val_split" not in r for r in log) and "val_mIoU" in log[-1]  # as every earlier run
     with pytest.raises(ValueError, match="select 'best_validation' needs a 'validation' split.*select 'last'"):
         train(TrainConfig(**TINY, select="best_validation"), without_validation, tmp_path / "b", progress=False)
     with pytest.raises(ValueError, match="select must be one of.*'best_test'"):
@@ -115,21 +112,14 @@ def test_without_a_validation_split_training_monitors_test_seen_and_cannot_selec
 def test_a_resumed_selection_is_the_uninterrupted_one(with_validation, tmp_path, monkeypatch):
     cfg = TrainConfig(**TINY, select="best_validation")
     whole = train(cfg, with_validation, tmp_path / "a", progress=False).parent
-    real = PlainCam.losses
-
-    def losses(self, model, batch, step):
-        if step == 5:
-            raise KeyboardInterrupt
-        return real(self, model, batch, step)
-
-    monkeypatch.setattr(PlainCam, "losses", losses)
+    interrupt_training_at(monkeypatch, PlainCam, 5)
     with pytest.raises(TrainingInterrupted):
         train(cfg, with_validation, tmp_path / "b", progress=False, save_every=3)
     monkeypatch.undo()
     out = tmp_path / "b"
     assert torch.load(out / "resume.pt", weights_only=False)["selection"]["step"] is not None
     train(cfg, with_validation, out, progress=False, resume=True)
-    assert _log(whole) == _log(out)
+    assert rerun_log(whole) == rerun_log(out)
     for name in ("model.pt", LAST_FILE, SELECTION_FILE):
         assert (whole / name).read_bytes() == (out / name).read_bytes(), name
     with pytest.raises(ValueError, match="already holds a run.*model.pt"):

@@ -15,6 +15,7 @@ from perception.colour import ColourJitter, apply_colour
 from perception.data import Augment, DrawRequest, LiquidClassificationDataset, LiquidSegmentationDataset
 from perception.roi import RoiSpec
 from perception.train import PairedBatchSampler, TrainConfig, train
+from tests.helpers import interrupt_training_at, rerun_log
 
 TINY = dict(backbone="cnn_s4", third_stride=1, image_size=48, batch_size=4, iterations=4, warmup_iterations=2,
             lr_warmup_iterations=1, eval_every=2, eval_images=4, threads=1, roi=True)
@@ -122,28 +123,16 @@ def test_augmentation_config_errors_name_the_value():
     TrainConfig(colour_augment=0.5, paired_batches=False)  # unpaired: every image draws its own
 
 
-def _log(run: Path) -> list[dict]:
-    return [{k: v for k, v in json.loads(line).items() if k != "elapsed_s"}
-            for line in (run / "log.jsonl").read_text().splitlines()]
-
-
 def test_training_with_shared_colour_draws_is_deterministic_and_resumable(small_dataset, tmp_path, monkeypatch):
     from perception.methods.cam import PlainCam
     from perception.train_state import TrainingInterrupted
 
     cfg = TrainConfig(**{**TINY, "iterations": 8}, method="cam", shared_pair_augment=True, colour_augment=1.0)
     whole = train(cfg, small_dataset, tmp_path / "a", progress=False).parent
-    real = PlainCam.losses
-
-    def losses(self, model, batch, step):  # Ctrl-C in the second epoch (6 batches an epoch), just after a save
-        if step == 7:
-            raise KeyboardInterrupt
-        return real(self, model, batch, step)
-
-    monkeypatch.setattr(PlainCam, "losses", losses)
+    interrupt_training_at(monkeypatch, PlainCam, 7)  # Ctrl-C in the second epoch (6 batches an epoch), after a save
     with pytest.raises(TrainingInterrupted):
         train(cfg, small_dataset, tmp_path / "b", progress=False, save_every=7)
     monkeypatch.undo()
     train(cfg, small_dataset, tmp_path / "b", progress=False, resume=True)
-    assert _log(whole) == _log(tmp_path / "b")
+    assert rerun_log(whole) == rerun_log(tmp_path / "b")
     assert (whole / "model.pt").read_bytes() == (tmp_path / "b" / "model.pt").read_bytes()

@@ -4,9 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import re
-import signal
 from pathlib import Path
 
 import pytest
@@ -16,16 +14,11 @@ from benchmarks.cli import main
 from perception.methods.pourit import PourIt
 from perception.train import TrainConfig, train
 from perception.train_state import RESUME_FILE, TrainingInterrupted, load_resume_state
+from tests.helpers import interrupt_training_at, rerun_log
 
 # 24 train images = 12 pairs = 6 batches of 4 an epoch: 8 iterations cross an epoch boundary
 TINY = dict(backbone="mit_b0", image_size=64, batch_size=4, iterations=8, warmup_iterations=2,
             lr_warmup_iterations=1, eval_every=4, eval_images=4, threads=1)
-
-
-def _log(run: Path) -> list[dict]:
-    """The log without its wall-clock field: everything a rerun must give again."""
-    lines = (run / "log.jsonl").read_text().splitlines()
-    return [{k: v for k, v in json.loads(line).items() if k != "elapsed_s"} for line in lines]
 
 
 @pytest.fixture(scope="module")
@@ -36,22 +29,8 @@ def whole(small_dataset, tmp_path_factory) -> Path:
     return out
 
 
-def _interrupt_at(monkeypatch, step: int, how: str) -> None:
-    """Ctrl-C during iteration ``step``: ``hard`` raises there; ``sigint`` sends the signal (the loop defers it)."""
-    real = PourIt.losses
-
-    def losses(self, model, batch, s):
-        if s == step:
-            if how == "hard":
-                raise KeyboardInterrupt
-            os.kill(os.getpid(), signal.SIGINT)
-        return real(self, model, batch, s)
-
-    monkeypatch.setattr(PourIt, "losses", losses)
-
-
 def _same_run(a: Path, b: Path) -> None:
-    assert _log(a) == _log(b)
+    assert rerun_log(a) == rerun_log(b)
     assert (a / "model.pt").read_bytes() == (b / "model.pt").read_bytes()
     assert not (b / RESUME_FILE).exists()  # a finished run leaves nothing to resume
 
@@ -77,20 +56,20 @@ def test_a_folder_holding_a_run_is_refused_unless_overwrite(small_dataset, tmp_p
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and str(out) in err[0] and "--overwrite" in err[0]
     train(cfg, small_dataset, out, progress=False, overwrite=True)
-    assert (out / "notes.txt").read_text() == "mine" and len(_log(out)) == 1  # a fresh log, the user's file kept
+    assert (out / "notes.txt").read_text() == "mine" and len(rerun_log(out)) == 1  # a fresh log, the user's file kept
 
 
 @pytest.mark.parametrize("how, at, saved", [("hard", 4, 3), ("sigint", 6, 7)])
 def test_resume_gives_the_uninterrupted_run(small_dataset, whole, tmp_path, monkeypatch, how, at, saved):
     out = tmp_path / "run"
-    _interrupt_at(monkeypatch, at, how)
+    interrupt_training_at(monkeypatch, PourIt, at, how)
     with pytest.raises(TrainingInterrupted, match=f"iteration {saved}.*--resume {re.escape(str(out))}"):
         train(TrainConfig(**TINY), small_dataset, out, progress=False, save_every=3)
     assert load_resume_state(out)["step"] == saved
     monkeypatch.undo()
     train(TrainConfig(**TINY), small_dataset, out, progress=False, resume=True)
     _same_run(whole, out)
-    assert [r["step"] for r in _log(out)] == list(range(8))  # appended, not repeated nor truncated
+    assert [r["step"] for r in rerun_log(out)] == list(range(8))  # appended, not repeated nor truncated
 
 
 def test_state_writes_are_atomic(small_dataset, whole, tmp_path, monkeypatch):
@@ -122,7 +101,7 @@ def test_state_writes_are_atomic(small_dataset, whole, tmp_path, monkeypatch):
 def test_resume_with_another_config_is_refused_naming_the_fields(small_dataset, whole, tmp_path, monkeypatch,
                                                                  capsys):
     out = tmp_path / "run"
-    _interrupt_at(monkeypatch, 5, "hard")
+    interrupt_training_at(monkeypatch, PourIt, 5, "hard")
     assert main(["train", "--config", str(_config(tmp_path)), "--data", str(small_dataset), "--out", str(out),
                  "--save-every", "5"]) == 130
     err = capsys.readouterr().err.strip().splitlines()  # the progress bar, then one line
