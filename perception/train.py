@@ -7,13 +7,13 @@
     pourit train --method supervised ... # fully supervised upper bound: reads the train masks
     pourit train --resume runs/pourit    # continue an interrupted run from its last saved state
 
-    # the CNN recipe (perception/configs/*_cnn.json; --method wins over the config's): stage 1, then stage 2 on
-    # the frozen stage-1 CAM named by the config's teacher_checkpoint
-    pourit train --config perception/configs/pourit_cnn.json --method pourit --out runs/pourit_cnn
+    # the CNN recipe (perception/configs/*_cnn.json name their method; --method overrides it): stage 1, then
+    # stage 2 on the frozen stage-1 CAM that --teacher (or the config's teacher_checkpoint) names
+    pourit train --config perception/configs/pourit_cnn.json --out runs/pourit_cnn
     pourit train --config perception/configs/pourit_cnn.json --method cam --out runs/cam_cnn
-    pourit train --config perception/configs/pourit_st_cnn.json --method pourit_st --out runs/pourit_st_cnn
-    pourit train --config perception/configs/cam_st_cnn.json --method cam_st --out runs/cam_st_cnn
-    pourit train --config perception/configs/supervised_cnn.json --method supervised --out runs/supervised_cnn
+    pourit train --config perception/configs/pourit_st_cnn.json --teacher runs/pourit_cnn/model.pt --out runs/pst
+    pourit train --config perception/configs/cam_st_cnn.json --teacher runs/cam_cnn/model.pt --out runs/cam_st_cnn
+    pourit train --config perception/configs/supervised_cnn.json --out runs/supervised_cnn
 
 The loop is generic: the config's method (a :class:`~perception.methods.base.LearnedMethod`
 named in :mod:`perception.registry`) says which model it trains, its losses for a
