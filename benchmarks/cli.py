@@ -159,6 +159,18 @@ def cmd_speed(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_pick(args: argparse.Namespace) -> int:
+    from perception.run_picking import pick_run
+
+    best, scores = pick_run(args.runs)
+    if not args.path_only:
+        for s in scores:
+            mark = "  <- picked" if s is best else ""
+            print(f"{str(s.run):40s} seed {s.seed:3d}  validation mIoU {s.val_miou:5.1f} (iteration {s.step}){mark}")
+    print(best.model)
+    return 0
+
+
 def cmd_collect(args: argparse.Namespace) -> int:
     from policies import PoseOnlyPourer
     from pourit_gym.collect import CollectConfig, check_output, collect, planned_episodes
@@ -381,6 +393,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-pos", action="store_true", help="ablation: drop L_pos")
     p.add_argument("--no-neg", action="store_true", help="ablation: drop L_neg")
     p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("pick", help="pick one of several seeds' runs of one recipe by validation mIoU "
+                       "(stage-1 restarts)", formatter_class=fmt)
+    p.add_argument("runs", type=Path, nargs="+", metavar="RUN", help="run folders (select best_validation)")
+    p.add_argument("--path-only", action="store_true",
+                   help="print only the picked model.pt (for --teacher \"$(pourit pick ... --path-only)\")")
+    p.set_defaults(func=cmd_pick)
 
     p = sub.add_parser("dataset", help="check a dataset or draw its contact sheets", formatter_class=fmt)
     p.add_argument("action", choices=("check", "sheet"), help="check: verify every file; sheet: one PNG grid per split")

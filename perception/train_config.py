@@ -22,8 +22,8 @@ DEFAULT_CONFIG = Path(__file__).parent / "configs" / "pourit_b0.json"
 
 SELECT_CHOICES = ("last", "best_validation")  # which weights a run's model.pt holds
 # what a branch must share with its warm-up (``pourit train --init``): architecture, input, budget and seed
-ARCH_KEYS = ("backbone", "last_stride", "third_stride", "image_size", "roi", "roi_margin", "pooling", "topk_fraction",
-             "iterations", "warmup_iterations", "seed")
+ARCH_KEYS = ("backbone", "last_stride", "third_stride", "dilations", "image_size", "roi", "roi_margin", "pooling",
+             "topk_fraction", "iterations", "warmup_iterations", "seed")
 
 
 @dataclass(frozen=True)
@@ -32,6 +32,7 @@ class TrainConfig:
     backbone: str = "mit_b0"
     last_stride: int = 1
     third_stride: int = 2
+    dilations: tuple[int, ...] | None = None  # the CNN's four stage dilations (None: its default 1, 2, 4, 8)
     image_size: int = 256  # network input: the whole frame, or the ROI resized to this
     roi: bool = False  # crop the pose-guided ROI (perception/roi.py) instead of the whole frame
     roi_margin: float = 0.01
@@ -85,7 +86,21 @@ class TrainConfig:
             raise ValueError(f"config contrast_weight must be a finite number >= 0, got {self.contrast_weight!r}")
         if not 0.0 < self.contrast_eps <= 1.0:
             raise ValueError(f"config contrast_eps must be in (0, 1], got {self.contrast_eps!r}")
+        self._check_dilations()
         self._check_recipe_options()
+
+    def _check_dilations(self) -> None:
+        """``dilations`` is a CNN keyword: four positive integers (a JSON list is kept as a tuple)."""
+        if self.dilations is None:
+            return
+        if not self.backbone.startswith("cnn"):
+            raise ValueError(f"config dilations {self.dilations!r} is a CNN keyword; backbone {self.backbone!r} "
+                             "has none (set dilations null)")
+        value = self.dilations
+        if (not isinstance(value, (list, tuple)) or len(value) != 4
+                or any(isinstance(v, bool) or not isinstance(v, int) or v < 1 for v in value)):
+            raise ValueError(f"config dilations must be 4 positive integers (one per CNN stage), got {value!r}")
+        object.__setattr__(self, "dilations", tuple(value))
 
     def _check_recipe_options(self) -> None:
         """The augmentation, stage-2 and selection keys (errors name the key and its value)."""

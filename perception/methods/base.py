@@ -54,8 +54,11 @@ class LearnedMethod:
     def model_kwargs(self) -> dict:
         """The architecture keywords of the config that every model class takes."""
         cfg = self.cfg
-        return dict(last_stride=cfg.last_stride, third_stride=cfg.third_stride, pooling=cfg.pooling,
-                    topk_fraction=cfg.topk_fraction)
+        kwargs = dict(last_stride=cfg.last_stride, third_stride=cfg.third_stride, pooling=cfg.pooling,
+                      topk_fraction=cfg.topk_fraction)
+        if cfg.dilations is not None:  # a CNN keyword; left out otherwise so that MiT never sees it
+            kwargs["dilations"] = cfg.dilations
+        return kwargs
 
     def build_model(self) -> PourItClassifier:
         """A freshly initialised model of this method (its state-dict keys are the checkpoint's)."""

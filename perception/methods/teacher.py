@@ -25,7 +25,7 @@ from perception.train_config import TrainConfig
 __all__ = ["Teacher", "TEACHER_KEYS", "load_teacher", "init_from_teacher"]
 
 # what a teacher must share with its student: the architecture and the input the CAM is read on
-TEACHER_KEYS = ("backbone", "last_stride", "third_stride", "image_size", "roi", "roi_margin")
+TEACHER_KEYS = ("backbone", "last_stride", "third_stride", "dilations", "image_size", "roi", "roi_margin")
 
 
 @dataclass

@@ -85,8 +85,9 @@ class DenseLiquidNet(PourItClassifier):
     def __init__(
         self, backbone: str = "mit_b0", last_stride: int = 1, third_stride: int = 2, embed_dim: int = 64,
         attn_blocks: int = 2, pooling: str = "max", topk_fraction: float = 0.05, decoder_stride: int = 4,
+        **backbone_kwargs,
     ) -> None:
-        super().__init__(backbone, last_stride, pooling, topk_fraction, third_stride=third_stride)
+        super().__init__(backbone, last_stride, pooling, topk_fraction, third_stride=third_stride, **backbone_kwargs)
         if decoder_stride not in (2, 4):
             raise ValueError(f"decoder_stride must be 2 or 4, got {decoder_stride!r}")
         self.decoder = LightDecoder(tuple(self.encoder.embed_dims), embed_dim, image_skip=decoder_stride == 2)

@@ -83,3 +83,17 @@ def test_the_cnn_recipe_configs_parse_and_build():
         cfg = TrainConfig.from_file(Path(DEFAULT_CONFIG).parent / name)
         assert cfg.backbone == "cnn_s4" and cfg.select == "best_validation" and cfg.shared_pair_augment, name
         make_method(cfg).build_model()  # a stage-2 method reads its teacher only when training starts
+
+
+def test_config_dilations_reach_the_cnn_and_are_refused_elsewhere():
+    cfg = TrainConfig.from_dict({"method": "cam", "backbone": "cnn_s4", "third_stride": 1, "dilations": [1, 2, 3, 5]})
+    assert cfg.dilations == (1, 2, 3, 5)  # a JSON list is kept as a tuple (the config stays hashable)
+    model = make_method(cfg).build_model()
+    assert [stage[0].conv1[0].dilation for stage in model.encoder.stages] == [(1, 1), (2, 2), (3, 3), (5, 5)]
+    dense = make_method(TrainConfig(method="supervised", backbone="cnn_s4", third_stride=1,
+                                    dilations=(1, 1, 2, 2))).build_model()
+    assert [stage[0].conv1[0].dilation[0] for stage in dense.encoder.stages] == [1, 1, 2, 2]
+    with pytest.raises(ValueError, match=r"dilations must be 4 positive integers.*\[1, 2, 0, 5\]"):
+        TrainConfig(backbone="cnn_s4", third_stride=1, dilations=[1, 2, 0, 5])
+    with pytest.raises(ValueError, match="dilations .* CNN keyword.*mit_b0"):
+        TrainConfig(backbone="mit_b0", dilations=(1, 2, 3, 5))

@@ -1,0 +1,118 @@
+"""How good a stage-1 teacher's pseudo labels are, band by band, on the validation split — no training needed.
+
+    python -m benchmarks.pseudo_labels --teacher runs/pourit_cnn_s0/model.pt --band 0.35 0.55 --band 0.15 0.45
+
+Stage 2 (``perception/methods/self_training.py``) learns from the teacher's label-gated CAM after PAR refinement,
+thresholded into liquid (>= high), background (< low) and ignored (between). Its student can only be as good as
+those labels, so the band is chosen here, where the masks say what each choice costs: of the true liquid pixels,
+how many become liquid, ignored, or — the harmful error — background; and how many of the pixels labelled liquid
+are liquid (precision). The teacher's CAM and the refinement are the training code's own
+(:class:`perception.methods.teacher.Teacher`, :func:`perception.afa.refine_cam`), on the un-augmented ROI crops of
+the split's positive frames (a negative frame is all background by its label, whatever the band).
+
+Choose on ``validation`` (the default); the test splits are there to report, never to tune (SPEC §7).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import torch
+
+from perception.afa import PixelAdaptiveRefinement, refine_cam
+from perception.checkpoint_config import read_checkpoint_config
+from perception.data import LiquidSegmentationDataset
+from perception.methods.base import CamMethod
+from perception.methods.loader import make_method
+from perception.methods.teacher import Teacher
+from perception.models.mit import load_checkpoint
+from perception.output_files import check_writable, write_text_atomic
+
+THRESHOLDS = (0.15, 0.25, 0.35, 0.45, 0.55, 0.65)
+
+
+def load_cam_model(path: Path) -> Teacher:
+    """A stage-1 checkpoint as the stage-2 teacher it would be (eval mode, frozen)."""
+    if not path.is_file():
+        raise ValueError(f"--teacher {str(path)!r} not found")
+    cfg = read_checkpoint_config(path, f"--teacher {str(path)!r}:")
+    method = make_method(cfg)
+    if not isinstance(method, CamMethod):
+        raise ValueError(f"--teacher {str(path)!r} is a {cfg.method!r} model: a teacher is a CAM method's")
+    model = method.build_model()
+    load_checkpoint(model, path)
+    return Teacher(method, model.eval().requires_grad_(False), path)
+
+
+@torch.no_grad()
+def refined_maps(teacher: Teacher, dataset: str | Path, split: str, limit: int | None = None,
+                 batch: int = 16) -> tuple[torch.Tensor, torch.Tensor]:
+    """The refined maps (N, S, S) of the split's positives and their true liquid masks (N, S, S) bool."""
+    cfg = read_checkpoint_config(teacher.path)
+    ds = LiquidSegmentationDataset(dataset, split, roi=cfg.roi_spec, roi_size=cfg.image_size)
+    positives = [i for i, r in enumerate(ds.records) if r.get("label") == 1][:limit]
+    if not positives:
+        raise ValueError(f"split {split!r} of {str(dataset)!r} has no positive frames")
+    par, maps, masks = PixelAdaptiveRefinement(), [], []
+    key = "crop_mask" if cfg.roi else "mask"
+    for start in range(0, len(positives), batch):
+        items = [ds[i] for i in positives[start:start + batch]]
+        images = torch.stack([it["image"] for it in items])
+        labels = torch.ones(len(items), 1)
+        maps.append(refine_cam(par, images, teacher.cam(images, labels), labels.reshape(-1) > 0.5))
+        masks.append(torch.stack([it[key] for it in items]) == 1)
+    return torch.cat(maps), torch.cat(masks)
+
+
+def band_report(refined: torch.Tensor, truth: torch.Tensor, low: float, high: float) -> dict[str, float]:
+    """Percentages: true liquid pixels labelled liquid / ignored / background, and the liquid labels' precision."""
+    liquid, background = refined >= high, refined < low
+    n_true = max(int(truth.sum()), 1)
+    labelled = max(int(liquid.sum()), 1)
+    return {
+        "low": low, "high": high,
+        "liquid_recall": 100 * int((liquid & truth).sum()) / n_true,
+        "liquid_ignored": 100 * int((~liquid & ~background & truth).sum()) / n_true,
+        "liquid_as_background": 100 * int((background & truth).sum()) / n_true,
+        "precision": 100 * int((liquid & truth).sum()) / labelled,
+        "liquid_iou": 100 * int((liquid & truth).sum()) / max(int((liquid | truth).sum()), 1),
+    }
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--teacher", type=Path, required=True, help="a stage-1 (CAM method) model.pt")
+    parser.add_argument("--dataset", type=Path, default=Path("data/pourit_sim"), help="dataset root")
+    parser.add_argument("--split", default="validation", choices=("validation", "test_seen", "test_unseen"),
+                        help="where to measure (default validation: the split choices are made on)")
+    parser.add_argument("--band", nargs=2, type=float, action="append", default=[], metavar=("LOW", "HIGH"),
+                        help="a (pseudo_low, pseudo_high) band to report (repeatable)")
+    parser.add_argument("--limit", type=int, default=None, help="positive frames (default: all)")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (default: 1)")
+    parser.add_argument("--json", type=Path, default=None, help="write the results as JSON here")
+    args = parser.parse_args(argv)
+    for low, high in args.band:
+        if not 0.0 <= low <= high <= 1.0:
+            parser.error(f"--band needs 0 <= LOW <= HIGH <= 1, got {low} {high}")
+    if args.json:
+        check_writable(args.json, "--json")
+    torch.set_num_threads(args.threads)
+    refined, truth = refined_maps(load_cam_model(args.teacher), args.dataset, args.split, args.limit)
+    single = [band_report(refined, truth, t, t) for t in THRESHOLDS]
+    bands = [band_report(refined, truth, low, high) for low, high in args.band]
+    print(f"{args.teacher} on {args.split}: {len(truth)} positive frames, {int(truth.sum())} true liquid pixels")
+    print(f"{'low':>5} {'high':>5} | {'liquid':>7} {'ignored':>7} {'as bg':>7} | {'precision':>9} {'IoU':>6}")
+    for r in single + bands:
+        print(f"{r['low']:5.2f} {r['high']:5.2f} | {r['liquid_recall']:7.1f} {r['liquid_ignored']:7.1f} "
+              f"{r['liquid_as_background']:7.1f} | {r['precision']:9.1f} {r['liquid_iou']:6.1f}")
+    results = {"teacher": str(args.teacher), "dataset": str(args.dataset), "split": args.split,
+               "positives": len(truth), "thresholds": single, "bands": bands}
+    if args.json:
+        write_text_atomic(args.json, json.dumps(results, indent=2))
+    return results
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,34 @@
+"""benchmarks/pseudo_labels.py: the band's three-way split of the true liquid pixels, and the script end to end."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+
+from benchmarks.pseudo_labels import band_report, main
+from perception.registry import shipped_checkpoint as checkpoint_path
+
+
+def test_the_band_splits_the_true_liquid_into_liquid_ignored_and_background():
+    refined = torch.tensor([[[0.9, 0.5, 0.1, 0.9]]])  # liquid, ignored, background, a false liquid label
+    truth = torch.tensor([[[True, True, True, False]]])
+    r = band_report(refined, truth, low=0.35, high=0.55)
+    assert r["liquid_recall"] == pytest.approx(100 / 3) and r["liquid_ignored"] == pytest.approx(100 / 3)
+    assert r["liquid_as_background"] == pytest.approx(100 / 3) and r["precision"] == pytest.approx(50.0)
+    assert r["liquid_iou"] == pytest.approx(25.0)
+    assert band_report(refined, truth, 0.05, 0.95)["liquid_as_background"] == 0.0
+
+
+def test_the_script_measures_a_shipped_cam_model_on_validation(small_dataset, tmp_path, capsys):
+    out = tmp_path / "pl.json"
+    res = main(["--teacher", str(checkpoint_path("cam")), "--dataset", str(small_dataset), "--band", "0.35", "0.55",
+                "--json", str(out)])
+    assert res["split"] == "validation" and res["positives"] > 0 and len(res["bands"]) == 1
+    for r in res["thresholds"] + res["bands"]:
+        assert r["liquid_recall"] + r["liquid_ignored"] + r["liquid_as_background"] == pytest.approx(100.0)
+    assert json.loads(out.read_text())["bands"][0]["high"] == 0.55
+    assert "true liquid pixels" in capsys.readouterr().out
+    with pytest.raises(ValueError, match="is a 'supervised' model"):
+        main(["--teacher", str(checkpoint_path("supervised")), "--dataset", str(small_dataset)])
