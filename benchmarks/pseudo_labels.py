@@ -26,6 +26,7 @@ from perception.checkpoint_config import read_checkpoint_config
 from perception.data import LiquidSegmentationDataset
 from perception.methods.base import CamMethod
 from perception.methods.loader import make_method
+from perception.methods.self_training import SelfTraining
 from perception.methods.teacher import Teacher
 from perception.models.mit import load_checkpoint
 from perception.output_files import check_writable, write_text_atomic
@@ -34,13 +35,14 @@ THRESHOLDS = (0.15, 0.25, 0.35, 0.45, 0.55, 0.65)
 
 
 def load_cam_model(path: Path) -> Teacher:
-    """A stage-1 checkpoint as the stage-2 teacher it would be (eval mode, frozen)."""
+    """A stage-1 checkpoint (or a stage-2 one, for a further round) as the teacher it would be (eval, frozen)."""
     if not path.is_file():
         raise ValueError(f"--teacher {str(path)!r} not found")
     cfg = read_checkpoint_config(path, f"--teacher {str(path)!r}:")
     method = make_method(cfg)
-    if not isinstance(method, CamMethod):
-        raise ValueError(f"--teacher {str(path)!r} is a {cfg.method!r} model: a teacher is a CAM method's")
+    if not isinstance(method, (CamMethod, SelfTraining)):
+        raise ValueError(f"--teacher {str(path)!r} is a {cfg.method!r} model: a teacher is a CAM method's "
+                         "(or a stage-2 student's, for a further round)")
     model = method.build_model()
     load_checkpoint(model, path)
     return Teacher(method, model.eval().requires_grad_(False), path)
@@ -83,7 +85,8 @@ def band_report(refined: torch.Tensor, truth: torch.Tensor, low: float, high: fl
 
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--teacher", type=Path, required=True, help="a stage-1 (CAM method) model.pt")
+    parser.add_argument("--teacher", type=Path, required=True,
+                        help="a stage-1 (CAM method) model.pt, or a stage-2 one (a further round's teacher)")
     parser.add_argument("--dataset", type=Path, default=Path("data/pourit_sim"), help="dataset root")
     parser.add_argument("--split", default="validation", choices=("validation", "test_seen", "test_unseen"),
                         help="where to measure (default validation: the split choices are made on)")

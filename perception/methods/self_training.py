@@ -14,6 +14,8 @@ on the very augmented images the student sees:
 Pseudo labels come only from an image's own CAM and label: the pixel-aligned empty twin is never compared with the
 positive pixel by pixel (SPEC §7). ``pourit_st`` takes a PourIt! teacher and ``cam_st`` a plain-CAM one, so the two
 rows compare like for like; :class:`SelfTraining` itself takes any CAM method. AFA-style keeps its own second stage.
+A further round takes the previous round's student of the same method as its teacher (``teacher_checkpoint`` a
+``pourit_st`` model.pt for ``pourit_st``): its label-gated liquid probability replaces the CAM in step 1.
 """
 
 from __future__ import annotations
@@ -51,7 +53,7 @@ class SelfTraining(DenseMethod):
         self.teacher: Teacher | None = None  # loaded by prepare(): inference never needs it
 
     def prepare(self, model: nn.Module) -> None:
-        self.teacher = load_teacher(self.cfg, self.teacher_class)
+        self.teacher = load_teacher(self.cfg, self.teacher_class, next_round_of=type(self))
         if self.cfg.student_init == "teacher":
             init_from_teacher(model, self.teacher)
 

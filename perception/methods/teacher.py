@@ -1,5 +1,8 @@
 """A stage-2 method's teacher: a trained CAM model, frozen, whose label-gated CAM becomes pseudo labels.
 
+A further self-training round takes the previous round's student (a model of the same stage-2 method) as its
+teacher; its map is then the student's liquid probability, gated by the image-level label as a CAM is.
+
 The teacher is loaded only when training starts (:meth:`perception.methods.base.LearnedMethod.prepare`), never when
 a stage-2 checkpoint is loaded for inference: the student is self-contained, and a shipped student must load on a
 machine that does not have its teacher's run folder. Every way a teacher can be wrong is an error that names it: a
@@ -17,7 +20,7 @@ from torch import Tensor, nn
 
 from perception.cam import generate_cam
 from perception.checkpoint_config import read_checkpoint_config
-from perception.methods.base import CamMethod
+from perception.methods.base import CamMethod, DenseMethod, LearnedMethod
 from perception.methods.loader import make_method
 from perception.models.mit import load_checkpoint
 from perception.train_config import TrainConfig
@@ -30,15 +33,20 @@ TEACHER_KEYS = ("backbone", "last_stride", "third_stride", "dilations", "image_s
 
 @dataclass
 class Teacher:
-    """The frozen stage-1 model (eval mode, no gradients) and the method that reads its CAM."""
+    """The frozen teacher (eval mode, no gradients) and the method that reads its map: a stage-1 CAM method's, or
+    a previous self-training round's dense student."""
 
-    method: CamMethod
+    method: LearnedMethod
     model: nn.Module
     path: Path
 
     @torch.no_grad()
     def cam(self, images: Tensor, labels: Tensor) -> Tensor:
-        """(B, H, W) CAM in [0, 1] of each image itself, flip-max'ed, gated by its image-level label."""
+        """(B, H, W) map in [0, 1] of each image itself, gated by its image-level label: the CAM (flip-max'ed), or
+        a dense teacher's liquid probability (flip-averaged)."""
+        if isinstance(self.method, DenseMethod):
+            prob = self.model.liquid_probability(images, flip=True)[0]
+            return prob * (labels.reshape(-1) > 0.5).to(prob.dtype)[:, None, None]
         return generate_cam(self.model, images, flip=True, gate="label", labels=labels, cam_fn=self.method.cam_fn)[0]
 
     def to(self, device: torch.device | str) -> Teacher:
@@ -46,8 +54,10 @@ class Teacher:
         return self
 
 
-def load_teacher(cfg: TrainConfig, teacher_class: type[CamMethod] = CamMethod) -> Teacher:
-    """The teacher ``cfg.teacher_checkpoint`` names, checked against the student's config ``cfg``."""
+def load_teacher(cfg: TrainConfig, teacher_class: type[CamMethod] = CamMethod,
+                 next_round_of: type[DenseMethod] | None = None) -> Teacher:
+    """The teacher ``cfg.teacher_checkpoint`` names, checked against the student's config ``cfg``: a
+    ``teacher_class`` model, or (a further round) a model of ``next_round_of``, the student's own method."""
     if cfg.teacher_checkpoint is None:
         raise ValueError(f"method {cfg.method!r} trains on a teacher's pseudo labels: set config teacher_checkpoint "
                          "to a stage-1 model.pt")
@@ -58,9 +68,11 @@ def load_teacher(cfg: TrainConfig, teacher_class: type[CamMethod] = CamMethod) -
                          "`--method cam`) and name its model.pt")
     tcfg = read_checkpoint_config(path, f"{where}:")
     method = make_method(tcfg)
-    if not isinstance(method, teacher_class):
+    next_round = next_round_of is not None and type(method) is next_round_of
+    if not (isinstance(method, teacher_class) or next_round):
+        also = f" (or a {cfg.method!r} model of a previous round)" if next_round_of is not None else ""
         raise ValueError(f"{where} is a {tcfg.method!r} model ({type(method).__name__}); method {cfg.method!r} "
-                         f"needs a {teacher_class.__name__} teacher")
+                         f"needs a {teacher_class.__name__} teacher{also}")
     bad = [f"{k} {getattr(tcfg, k)!r} there vs {getattr(cfg, k)!r} here" for k in TEACHER_KEYS
            if getattr(tcfg, k) != getattr(cfg, k)]
     if bad:

@@ -114,6 +114,12 @@ class DenseLiquidNet(PourItClassifier):
         """Liquid probability map (B, H, W) from the decoder, flip-averaged, zero where the classifier says
         "no liquid" (half the frames of a pour have none: an ungated head would paint its noise on them);
         and the classifier's liquid probability (B,)."""
+        prob, cls = self.liquid_probability(images, flip)
+        return prob * (cls > 0.5).to(prob.dtype)[:, None, None], cls
+
+    def liquid_probability(self, images: Tensor, flip: bool = True) -> tuple[Tensor, Tensor]:
+        """The decoder's liquid probability (B, H, W), flip-averaged and not gated, and the classifier's (B,): what
+        :meth:`score_map` gates, and what a next self-training round gates by the image-level label instead."""
         n, size = images.shape[0], images.shape[-2:]
         x = torch.cat([images, images.flip(-1)]) if flip else images
         out = self.forward_dense(x, with_affinity=False)
@@ -121,7 +127,7 @@ class DenseLiquidNet(PourItClassifier):
         cls = torch.sigmoid(out.logits.reshape(-1))
         if flip:
             prob, cls = (prob[:n] + prob[n:].flip(-1)) / 2, (cls[:n] + cls[n:]) / 2
-        return prob * (cls > 0.5).to(prob.dtype)[:, None, None], cls
+        return prob, cls
 
     def param_groups(self, lr_backbone: float, lr_head: float, weight_decay: float = 0.01) -> list[dict]:
         heads = list(self.classifier.parameters()) + list(self.decoder.parameters())

@@ -74,6 +74,25 @@ def test_the_student_starts_as_its_teacher(teachers):
     assert not method.teacher.model.training and not any(p.requires_grad for p in method.teacher.model.parameters())
 
 
+def test_a_further_round_takes_the_previous_student_as_its_teacher(small_dataset, teachers, tmp_path):
+    first = train(_student(teachers["cam_cnn"], method="cam_st", **CNN), small_dataset, tmp_path / "r1",
+                  progress=False)
+    method = make_method(_student(first, method="cam_st", **CNN))
+    model = method.build_model()
+    method.prepare(model)
+    assert isinstance(method.teacher.method, SelfTraining)
+    assert all(torch.equal(model.state_dict()[k], v) for k, v in method.teacher.model.state_dict().items())
+    images, labels = torch.randn(2, 3, 48, 48), torch.tensor([1.0, 0.0])
+    prob = method.teacher.cam(images, labels)  # the student's probability, label-gated: not min-max stretched
+    ungated = method.teacher.model.liquid_probability(images)[0]
+    assert torch.allclose(prob[0], ungated[0]) and (prob[1] == 0).all()
+    assert set(method.targets(images, labels).unique().tolist()) <= {0, 1, 255}
+    second = train(_student(first, method="cam_st", **CNN), small_dataset, tmp_path / "r2", progress=False)
+    assert _log(second.parent)[-1]["l_seg"] > 0
+    with pytest.raises(ValueError, match=r"is a 'cam_st' model.*PourIt teacher \(or a 'pourit_st' model of a prev"):
+        train(_student(first, method="pourit_st", **CNN), small_dataset, tmp_path / "bad", progress=False)
+
+
 def test_pseudo_labels_come_from_each_image_alone(small_dataset, teachers):
     """A positive's labels do not change with what else is in the batch (its twin included): no pixel comparison."""
     from perception.data import LiquidClassificationDataset
