@@ -68,6 +68,7 @@ from perception.train_state import (
     load_resume_state,
     restore_rng,
 )
+from perception.weight_average import WeightAverage
 
 __all__ = ["TrainConfig", "PairedBatchSampler", "learning_rate_factor", "load_branch_state", "evaluate_score_maps",
            "train"]
@@ -276,6 +277,10 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, progress: bool = 
         else:
             warm_start = start
     method.to(device)
+    ema = WeightAverage(model, cfg.ema_decay) if cfg.ema_decay else None  # what is evaluated and saved, if on
+    if ema is not None and saved is not None:
+        ema.load_state_dict(saved["ema"])
+    scored = ema.model if ema is not None else model
     end = stop_at if stop_at is not None else cfg.iterations
     if saved is None:
         if overwrite:
@@ -310,7 +315,8 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, progress: bool = 
                      "step": step, "start": start, "warm_start": warm_start,
                      "model": model.state_dict(), "optim": optim.state_dict(), "log": records,
                      "rng": capture_rng(gens), "epoch_rng": epoch_rng, "epoch_pos": epoch_pos,
-                     "selection": selector.state(), "elapsed_s": time.perf_counter() - t0}, out / RESUME_FILE)
+                     "selection": selector.state(), "elapsed_s": time.perf_counter() - t0,
+                     **({"ema": ema.state_dict()} if ema is not None else {})}, out / RESUME_FILE)
 
     model.train()
     with deferred_sigint() as interrupt:
@@ -332,6 +338,8 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, progress: bool = 
                     optim.zero_grad(set_to_none=True)
                     loss.backward()
                     optim.step()
+                    if ema is not None:
+                        ema.update(model)
                     acc = float(((logits.detach().reshape(-1) > 0) == (labels > 0.5)).float().mean())
                     rec = {
                         "step": step,
@@ -343,9 +351,9 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, progress: bool = 
                     }
                     step += 1
                     if step % cfg.eval_every == 0 or step == end:
-                        rec["val_mIoU"] = evaluate_score_maps(method, model, val_set)["mIoU"]
-                        rec.update(selector.update(rec["step"], rec["val_mIoU"], model))
-                        atomic_save({k: v.cpu() for k, v in model.state_dict().items()}, out / "model.pt")
+                        rec["val_mIoU"] = evaluate_score_maps(method, scored, val_set)["mIoU"]
+                        rec.update(selector.update(rec["step"], rec["val_mIoU"], scored))
+                        atomic_save({k: v.cpu() for k, v in scored.state_dict().items()}, out / "model.pt")
                     log.write(json.dumps(rec) + "\n")
                     log.flush()
                     records.append(rec)
@@ -369,8 +377,9 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, progress: bool = 
             if bar is not None:
                 bar.close()
         model.cpu()
+        scored.cpu()
         last_eval = next((r for r in reversed(records) if "val_mIoU" in r), {})
-        picked = selector.finish(model, last_eval.get("step", step - 1), last_eval.get("val_mIoU"))
+        picked = selector.finish(scored, last_eval.get("step", step - 1), last_eval.get("val_mIoU"))
         if picked is not None and progress:
             print(f"pourit train: {picked} (see {out / 'selection.json'})")
         if stop_at is not None:

@@ -66,6 +66,8 @@ class TrainConfig:
     pseudo_high: float = 0.55
     student_init: str = "teacher"  # "teacher": the student's encoder and classifier start as the teacher's
     decoder_stride: int = 4  # dense head's output stride: 4 (SegFormer head) or 2 (plus an image skip, thin streams)
+    # the weights evaluated and saved: an exponential moving average of the trained ones when > 0 (0: off)
+    ema_decay: float = 0.0
     # which weights model.pt holds (perception/checkpoint_selection.py)
     select: str = "last"  # "last", or "best_validation": the best val_mIoU on the dataset's validation split
 
@@ -108,6 +110,8 @@ class TrainConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
                 raise ValueError(f"config {name} must be a finite number >= 0, got {v!r}")
+        if not (isinstance(self.ema_decay, (int, float)) and 0.0 <= self.ema_decay < 1.0):
+            raise ValueError(f"config ema_decay must be in [0, 1) (0: off), got {self.ema_decay!r}")
         if self.colour_augment > 1:
             raise ValueError(f"config colour_augment is a strength in [0, 1], got {self.colour_augment!r}")
         if self.shared_pair_augment and not self.paired_batches:
