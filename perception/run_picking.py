@@ -7,7 +7,7 @@ chooses every other setting (SPEC §7): nothing here reads a test split. Each ru
 ``select: "best_validation"`` (its ``selection.json`` holds the score of the weights in its ``model.pt``), and the
 runs must differ in their seed only — else the pick would compare recipes, not draws.
 
-Torch-free: it reads JSON files only.
+It reads JSON files only (the run folders and the config's defaults); no model is loaded.
 """
 
 from __future__ import annotations
@@ -15,13 +15,17 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+import dataclasses
+
 from perception.checkpoint_selection import SELECTION_FILE, VALIDATION_SPLIT
 from perception.json_files import read_json_file
+from perception.train_config import TrainConfig
 
 __all__ = ["RunScore", "pick_run"]
 
 # keys that may differ between the runs of one recipe: the draw, and where and how fast it ran
 FREE_KEYS = ("seed", "threads", "device")
+_DEFAULTS = {f.name: f.default for f in dataclasses.fields(TrainConfig)}
 
 
 @dataclass(frozen=True)
@@ -56,6 +60,8 @@ def pick_run(runs: list[str | Path]) -> tuple[RunScore, list[RunScore]]:
     if not runs:
         raise ValueError("pick needs at least one run folder")
     scored = [_score(Path(r)) for r in runs]
+    # a run saved before a config key existed has that key's default (as TrainConfig.from_dict reads it)
+    scored = [(score, {**_DEFAULTS, **cfg}) for score, cfg in scored]
     first_cfg = {k: v for k, v in scored[0][1].items() if k not in FREE_KEYS}
     for score, cfg in scored[1:]:
         diff = sorted(k for k in set(first_cfg) | set(cfg) if k not in FREE_KEYS and first_cfg.get(k) != cfg.get(k))
