@@ -5,7 +5,8 @@ right, the map is not: validation mIoU stays at "no liquid found"), and which se
 therefore trains more than one stage-1 seed and lets the validation split choose the teacher of stage 2, as it
 chooses every other setting (SPEC §7): nothing here reads a test split. Each run must have been trained with
 ``select: "best_validation"`` (its ``selection.json`` holds the score of the weights in its ``model.pt``), and the
-runs must differ in their seed only — else the pick would compare recipes, not draws.
+runs must differ in their seed only (and, stage-2 runs, in the teacher their seed's stage 1 gave) — else the pick
+would compare recipes, not draws. The same tool picks the seed that ships among the stage-2 runs.
 
 It reads JSON files only (the run folders and the config's defaults); no model is loaded.
 """
@@ -23,8 +24,9 @@ from perception.train_config import TrainConfig
 
 __all__ = ["RunScore", "pick_run"]
 
-# keys that may differ between the runs of one recipe: the draw, and where and how fast it ran
-FREE_KEYS = ("seed", "threads", "device")
+# keys that may differ between the runs of one recipe: the draw (for stage 2 also the teacher its seed's stage 1
+# gave), and where and how fast it ran
+FREE_KEYS = ("seed", "teacher_checkpoint", "threads", "device")
 _DEFAULTS = {f.name: f.default for f in dataclasses.fields(TrainConfig)}
 
 

@@ -22,7 +22,7 @@ def _run(root, name, seed, miou, split="validation", select="best_validation", *
 
 def test_the_best_validation_run_is_picked_and_ties_keep_the_first(tmp_path):
     a, b = _run(tmp_path, "a", 0, 66.4), _run(tmp_path, "b", 3, 49.8, ema_decay=0.0)  # a default said aloud
-    c = _run(tmp_path, "c", 6, 66.4, threads=2)
+    c = _run(tmp_path, "c", 6, 66.4, threads=2, teacher_checkpoint="runs/s6/model.pt")
     best, scores = pick_run([b, a, c])
     assert best.run == a and best.model == a / "model.pt" and [s.seed for s in scores] == [3, 0, 6]
 
