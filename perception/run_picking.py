@@ -13,10 +13,9 @@ It reads JSON files only (the run folders and the config's defaults); no model i
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
-
-import dataclasses
 
 from perception.checkpoint_selection import SELECTION_FILE, VALIDATION_SPLIT
 from perception.json_files import read_json_file
