@@ -9,9 +9,11 @@
 
     # the CNN recipe (perception/configs/*_cnn.json name their method; --method overrides it): stage 1, then
     # stage 2 on the frozen stage-1 CAM that --teacher (or the config's teacher_checkpoint) names
-    pourit train --config perception/configs/pourit_cnn.json --out runs/pourit_cnn
+    pourit train --config perception/configs/pourit_cnn.json --seed 0 --out runs/pourit_cnn_s0
+    pourit train --config perception/configs/pourit_cnn.json --seed 3 --out runs/pourit_cnn_s3   # a restart
+    pourit pick runs/pourit_cnn_s0 runs/pourit_cnn_s3     # the better on validation teaches stage 2
     pourit train --config perception/configs/pourit_cnn.json --method cam --out runs/cam_cnn
-    pourit train --config perception/configs/pourit_st_cnn.json --teacher runs/pourit_cnn/model.pt --out runs/pst
+    pourit train --config perception/configs/pourit_st_cnn.json --teacher runs/pourit_cnn_s0/model.pt --out runs/pst
     pourit train --config perception/configs/cam_st_cnn.json --teacher runs/cam_cnn/model.pt --out runs/cam_st_cnn
     pourit train --config perception/configs/supervised_cnn.json --out runs/supervised_cnn
 
@@ -27,7 +29,8 @@ reads the train masks. Every ``eval_every`` iterations the mIoU on a fixed subse
 dataset's ``validation`` split is logged (``val_split``), or — a dataset made before that split
 existed — of ``test_seen``, for monitoring only; never used for the loss. ``select`` says which
 weights ``model.pt`` holds: the last (default) or the best on validation
-(:mod:`perception.checkpoint_selection`). Deterministic given the seed on one machine
+(:mod:`perception.checkpoint_selection`), of the trained weights or, with ``ema_decay``, of their moving
+average (:mod:`perception.weight_average`). Deterministic given the seed on one machine
 (fixed thread count, single-process loading, seeded generators) — and across an interruption:
 every ``save_every`` iterations (and on Ctrl-C) the run writes a resumable state
 (:mod:`perception.train_state`), and ``resume=True`` continues it to the same log and
