@@ -27,8 +27,7 @@ from perception.data import LiquidSegmentationDataset
 from perception.methods.base import CamMethod
 from perception.methods.loader import make_method
 from perception.methods.self_training import SelfTraining
-from perception.methods.teacher import Teacher
-from perception.models.mit import load_checkpoint
+from perception.methods.teacher import Teacher, frozen_teacher
 from perception.output_files import check_writable, write_text_atomic
 
 THRESHOLDS = (0.15, 0.25, 0.35, 0.45, 0.55, 0.65)
@@ -43,16 +42,14 @@ def load_cam_model(path: Path) -> Teacher:
     if not isinstance(method, (CamMethod, SelfTraining)):
         raise ValueError(f"--teacher {str(path)!r} is a {cfg.method!r} model: a teacher is a CAM method's "
                          "(or a stage-2 student's, for a further round)")
-    model = method.build_model()
-    load_checkpoint(model, path)
-    return Teacher(method, model.eval().requires_grad_(False), path)
+    return frozen_teacher(method, path)
 
 
 @torch.no_grad()
 def refined_maps(teacher: Teacher, dataset: str | Path, split: str, limit: int | None = None,
                  batch: int = 16) -> tuple[torch.Tensor, torch.Tensor]:
     """The refined maps (N, S, S) of the split's positives and their true liquid masks (N, S, S) bool."""
-    cfg = read_checkpoint_config(teacher.path)
+    cfg = teacher.method.cfg
     ds = LiquidSegmentationDataset(dataset, split, roi=cfg.roi_spec, roi_size=cfg.image_size)
     positives = [i for i, r in enumerate(ds.records) if r.get("label") == 1][:limit]
     if not positives:

@@ -25,7 +25,7 @@ from perception.methods.loader import make_method
 from perception.models.mit import load_checkpoint
 from perception.train_config import TrainConfig
 
-__all__ = ["Teacher", "TEACHER_KEYS", "load_teacher", "init_from_teacher"]
+__all__ = ["Teacher", "TEACHER_KEYS", "load_teacher", "frozen_teacher", "init_from_teacher"]
 
 # what a teacher must share with its student: the architecture and the input the CAM is read on
 TEACHER_KEYS = ("backbone", "last_stride", "third_stride", "dilations", "image_size", "roi", "roi_margin")
@@ -77,6 +77,11 @@ def load_teacher(cfg: TrainConfig, teacher_class: type[CamMethod] = CamMethod,
            if getattr(tcfg, k) != getattr(cfg, k)]
     if bad:
         raise ValueError(f"{where} does not fit this config: {'; '.join(bad)}")
+    return frozen_teacher(method, path)
+
+
+def frozen_teacher(method: LearnedMethod, path: Path) -> Teacher:
+    """``method``'s model with the weights in ``path``, frozen (eval mode, no gradients), as a teacher."""
     with torch.random.fork_rng(devices=[]):  # building it must not move the student's random streams
         model = method.build_model()
     load_checkpoint(model, path)

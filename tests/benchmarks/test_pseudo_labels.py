@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from benchmarks.pseudo_labels import band_report, main
-from perception.registry import shipped_checkpoint as checkpoint_path
+from perception.registry import shipped_checkpoint
 
 
 def test_the_band_splits_the_true_liquid_into_liquid_ignored_and_background():
@@ -23,7 +23,7 @@ def test_the_band_splits_the_true_liquid_into_liquid_ignored_and_background():
 
 def test_the_script_measures_a_shipped_cam_model_on_validation(small_dataset, tmp_path, capsys):
     out = tmp_path / "pl.json"
-    res = main(["--teacher", str(checkpoint_path("cam")), "--dataset", str(small_dataset), "--band", "0.35", "0.55",
+    res = main(["--teacher", str(shipped_checkpoint("cam")), "--dataset", str(small_dataset), "--band", "0.35", "0.55",
                 "--json", str(out)])
     assert res["split"] == "validation" and res["positives"] > 0 and len(res["bands"]) == 1
     for r in res["thresholds"] + res["bands"]:
@@ -31,4 +31,4 @@ def test_the_script_measures_a_shipped_cam_model_on_validation(small_dataset, tm
     assert json.loads(out.read_text())["bands"][0]["high"] == 0.55
     assert "true liquid pixels" in capsys.readouterr().out
     with pytest.raises(ValueError, match="is a 'supervised' model"):
-        main(["--teacher", str(checkpoint_path("supervised")), "--dataset", str(small_dataset)])
+        main(["--teacher", str(shipped_checkpoint("supervised")), "--dataset", str(small_dataset)])
