@@ -177,7 +177,7 @@ def cmd_collect(args: argparse.Namespace) -> int:
 
     kw = dict(
         seed=args.seed, tap_fraction=args.tap_fraction, frames_per_episode=args.frames_per_episode,
-        min_liquid_pixels=args.min_liquid_pixels,
+        min_liquid_pixels=args.min_liquid_pixels, hard_negatives_per_episode=args.hard_negatives,
     )
     if args.scene_file:
         kw["scene"] = _env_kwargs(args)["scene"]
@@ -194,8 +194,10 @@ def cmd_collect(args: argparse.Namespace) -> int:
     with _progress(planned_episodes(cfg), "collect") as bar:
         summary = collect(args.out, cfg, driver=PoseOnlyPourer, workers=args.workers, progress=bar.update,
                           overwrite=args.overwrite)
-    sizes = ", ".join(f"{k} {v}" for k, v in summary["sizes"].items())
-    print(f"wrote {args.out}: {sizes} images ({summary['episodes']} episode pairs) "
+    hard = {k: c["hard_negative"] for k, c in summary["counts"].items() if c["hard_negative"]}
+    sizes = ", ".join(f"{k} {v - hard.get(k, 0)}" for k, v in summary["sizes"].items())
+    extra = "".join(f"; {k} also {n} hard negatives" for k, n in hard.items())
+    print(f"wrote {args.out}: {sizes} images{extra} ({summary['episodes']} episode pairs) "
           f"in {summary['generation_seconds']:.0f} s with {args.workers} worker(s)")
     return 0
 
@@ -353,6 +355,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tap-fraction", type=float, default=0.17, help="fraction of each split from tap scenes")
     p.add_argument("--frames-per-episode", type=int, default=6, help="pairs sampled per pouring episode")
     p.add_argument("--min-liquid-pixels", type=int, default=15, help="stream pixels for a frame to count as flowing")
+    p.add_argument("--hard-negatives", type=int, default=2, metavar="N",
+                   help="per train pour: N tilted frames of the full run with no stream, each with its empty twin "
+                        "(label 0 both: the containers' contents are no cue); 0: none")
     p.add_argument("--scene-file", type=Path, default=None,
                    help="JSON scene file: replaces the seen/unseen presets for every split")
     p.add_argument("--scene-file-for", action="append", default=[], metavar="SPLIT=PATH",

@@ -202,6 +202,13 @@ def _split_dir(root: str | Path, split: str) -> Path:
     return d
 
 
+def _split_records(split_dir: Path, hard_negatives: bool) -> list[dict[str, Any]]:
+    """The split's records; the hard negatives (``"hard_negative": true``) only when asked for, so that a recipe
+    without them reads exactly the records it always read."""
+    records = read_manifest(split_dir)
+    return records if hard_negatives else [r for r in records if not r.get("hard_negative")]
+
+
 class LiquidClassificationDataset(Dataset):
     """Images with image-level labels (1 = liquid flowing). Never touches a mask.
 
@@ -223,9 +230,10 @@ class LiquidClassificationDataset(Dataset):
         generator: torch.Generator | None = None,
         roi: RoiSpec | None = None,
         roi_size: int = 128,
+        hard_negatives: bool = False,
     ) -> None:
         self.dir = _split_dir(root, split)
-        self.records = read_manifest(self.dir)
+        self.records = _split_records(self.dir, hard_negatives)
         self.augment = Augment() if augment is True else (augment or None)
         self.return_prev = return_prev
         self.roi, self.roi_size = roi, roi_size
@@ -291,6 +299,7 @@ class LiquidSegmentationDataset(Dataset):
         generator: torch.Generator | None = None,
         roi: RoiSpec | None = None,
         roi_size: int = 128,
+        hard_negatives: bool = False,
     ) -> None:
         if split == "train" and not full_supervision:
             raise ValueError(
@@ -298,7 +307,7 @@ class LiquidSegmentationDataset(Dataset):
                 "or use LiquidClassificationDataset for weak supervision"
             )
         self.dir = _split_dir(root, split)
-        self.records = read_manifest(self.dir)
+        self.records = _split_records(self.dir, hard_negatives)
         self.mask_dir = self.dir / MASK_DIRS[split]
         self.augment = Augment() if augment is True else (augment or None)
         self.generator = generator

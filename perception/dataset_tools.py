@@ -86,8 +86,9 @@ def _check_split(root: Path, split: str, expected: int | None, rep: CheckReport)
     rep.liquids[split] = _tally([r for r in records if r["label"] == 1], "liquid")
     if expected is not None and len(records) != expected:
         rep.add(d / "manifest.jsonl", f"{len(records)} records, dataset.json says {expected}")
-    if rep.labels[split].get("1", 0) != rep.labels[split].get("0", 0):
-        rep.add(d / "manifest.jsonl", f"classes not balanced: {rep.labels[split]}")
+    paired = _tally([r for r in records if not r.get("hard_negative")], "label")  # hard negatives come in 0/0 pairs
+    if paired.get("1", 0) != paired.get("0", 0):
+        rep.add(d / "manifest.jsonl", f"classes not balanced: {paired} (hard negatives aside)")
     by_file = {}
     for r in records:
         if r["file"] in by_file:
@@ -104,9 +105,15 @@ def _check_split(root: Path, split: str, expected: int | None, rep: CheckReport)
         partner = by_file.get(r["pair"])
         if partner is None:
             rep.add(img_path, f"pair {r['pair']} is not in the manifest")
-        elif (partner["label"] == r["label"] or partner["episode_seed"] != r["episode_seed"]
-              or partner["frame"] != r["frame"] or partner["pair"] != r["file"]):
-            rep.add(img_path, f"pair {r['pair']} is not its opposite-label partner at the same seed and frame")
+        else:
+            same_instant = (partner["episode_seed"] == r["episode_seed"] and partner["frame"] == r["frame"]
+                            and partner["pair"] == r["file"])
+            if r.get("hard_negative"):
+                ok, kind = partner.get("hard_negative") and r["label"] == partner["label"] == 0, "hard-negative twin"
+            else:
+                ok, kind = not partner.get("hard_negative") and partner["label"] != r["label"], "opposite-label partner"
+            if not (same_instant and ok):
+                rep.add(img_path, f"pair {r['pair']} is not its {kind} at the same seed and frame")
         shape = (int(r["camera"]["height"]), int(r["camera"]["width"]))
         for what, path in (("image", img_path), ("previous frame", d / r["prev"])):
             try:

@@ -89,6 +89,10 @@ class PairedBatchSampler(torch.utils.data.Sampler):
     With ``shared_draws`` it yields :class:`~perception.data.DrawRequest` items: both twins
     of a pair get one augmentation seed (drawn per pair and epoch with the order) and the
     positive's ROI, so that they still differ only by the liquid after augmentation.
+
+    A hard-negative pair (a dry frame of the full run and its empty twin, both label 0) is a pair
+    like the others, anchored by its first record in the manifest: its twins differ only by the
+    containers' contents, which so cannot be the cue.
     """
 
     def __init__(self, records: list[dict], batch_size: int, generator: torch.Generator,
@@ -98,11 +102,13 @@ class PairedBatchSampler(torch.utils.data.Sampler):
         index = {r["file"]: i for i, r in enumerate(records)}
         self.pairs = []
         for i, r in enumerate(records):
-            if r["label"] == 1:
+            if r["label"] == 1 or r.get("hard_negative"):
                 j = index.get(r.get("pair"))
+                what = "positive" if r["label"] == 1 else "hard negative"
                 if j is None:
-                    raise ValueError(f"positive {r['file']!r} has no partner in the manifest (pair={r.get('pair')!r})")
-                self.pairs.append((i, j))
+                    raise ValueError(f"{what} {r['file']!r} has no partner in the manifest (pair={r.get('pair')!r})")
+                if r["label"] == 1 or j > i:
+                    self.pairs.append((i, j))
         self.batch_size = batch_size
         self.generator = generator
         self.shared_draws = shared_draws
@@ -248,10 +254,11 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, progress: bool = 
     augment, roi = Augment(crop=cfg.image_size, colour=colour), cfg.roi_spec
     if method.reads_train_masks:  # the upper bound: the only method that sees train masks
         train_set = LiquidSegmentationDataset(data, "train", augment=augment, full_supervision=True,
-                                              generator=train_gen, roi=roi, roi_size=cfg.image_size)
+                                              generator=train_gen, roi=roi, roi_size=cfg.image_size,
+                                              hard_negatives=cfg.hard_negatives)
     else:
         train_set = LiquidClassificationDataset(data, "train", augment=augment, generator=train_gen,
-                                                roi=roi, roi_size=cfg.image_size)
+                                                roi=roi, roi_size=cfg.image_size, hard_negatives=cfg.hard_negatives)
     split = evaluation_split(data, cfg.select)
     val_full = LiquidSegmentationDataset(data, split, roi=cfg.roi_spec, roi_size=cfg.image_size)
     pick = np.random.default_rng(cfg.seed).choice(len(val_full), min(cfg.eval_images, len(val_full)), replace=False)

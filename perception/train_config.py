@@ -54,6 +54,9 @@ class TrainConfig:
     eval_images: int = 96
     threads: int = 1
     paired_batches: bool = True
+    # also train on the dataset's hard negatives: tilted frames of the full run with no stream, beside their empty
+    # twins (label 0 both), so that the containers' contents are no cue for "liquid flowing" (pourit_gym/collect.py)
+    hard_negatives: bool = False
     seed: int = 0
     device: str = "cpu"  # "cuda" trains on a GPU (B1 at 512² is a GPU job); checkpoints are saved for the CPU
     # augmentation (perception/data.py, perception/colour.py); the defaults keep the shipped recipe's draws
@@ -114,6 +117,8 @@ class TrainConfig:
             raise ValueError(f"config ema_decay must be in [0, 1) (0: off), got {self.ema_decay!r}")
         if self.colour_augment > 1:
             raise ValueError(f"config colour_augment is a strength in [0, 1], got {self.colour_augment!r}")
+        if not isinstance(self.hard_negatives, bool):
+            raise ValueError(f"config hard_negatives must be true or false, got {self.hard_negatives!r}")
         if self.shared_pair_augment and not self.paired_batches:
             raise ValueError("config shared_pair_augment true needs paired_batches true: only a paired batch has twins")
         if self.colour_augment and self.paired_batches and not self.shared_pair_augment:

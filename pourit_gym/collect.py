@@ -14,6 +14,17 @@ not from time. Tap scenes (a faucet over the target, on / off, same seed) add
 variety. Each positive is kept together with its negative partner, so every
 split is exactly balanced and every pair survives into the final set.
 
+Hard negatives (train only, ``hard_negatives_per_episode`` per pour): a tilted
+frame of the *full* run with no liquid in the air — before the stream starts
+(full source) or after it stops (the target holds the liquid) — beside the empty
+run at the same instant, both labelled 0 and marked ``"hard_negative": true``.
+A positive shows the containers' contents as well as the stream, its twin
+neither; without these pairs the contents are a second cue for the label, and
+a CAM learns to fire on the liquid inside a glass source. They come last in the
+manifest and from a generator of their own, so every other record and file is
+byte-identical to a dataset made without them (and training reads them only
+with the config key ``hard_negatives``).
+
 Layout written by :func:`collect` (paths in manifests are relative to the split
 folder)::
 
@@ -60,6 +71,7 @@ SMALL_SIZES = {"train": 24, "test_seen": 8, "test_unseen": 8, "validation": 8}
 SPLIT_SCENES = {"train": "seen", "test_seen": "seen", "test_unseen": "unseen", "validation": "validation"}
 TAP_STEPS = 40  # a tap runs for ~50 steps; its stream is steady from the first step
 TILT_MIN = 0.5  # rad: frames are recorded only while the source is tilted
+DRY_MARGIN = 3  # control steps between a hard negative and the first / last step with a stream
 # Disjoint episode-seed ranges: train and test_seen share the scene preset, never a seed.
 _SEED_STRIDE = 10_000_000
 _SPLIT_OFFSET = {"train": 0, "test_seen": 2_000_000, "test_unseen": 4_000_000, "validation": 6_000_000}
@@ -78,6 +90,7 @@ class CollectConfig:
     frames_per_episode: int = 6
     frames_per_tap_episode: int = 4
     min_liquid_pixels: int = 15
+    hard_negatives_per_episode: int = 2
     scene: SceneConfig | None = None
     split_scenes: dict[str, SceneConfig] = field(default_factory=dict)
     splits: tuple[str, ...] = SPLITS
@@ -101,6 +114,9 @@ class CollectConfig:
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 1):
                 raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+        v = self.hard_negatives_per_episode
+        if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
+            raise ValueError(f"hard_negatives_per_episode must be an integer >= 0, got {v!r}")
         if not (isinstance(self.seed, int) and 0 <= self.seed < 1_000_000):
             raise ValueError(f"seed must be an integer in [0, 1e6), got {self.seed!r}")
 
@@ -134,6 +150,7 @@ class EpisodeJob:
     split_dir: str
     frames: int
     min_liquid_pixels: int
+    hard_negatives: int  # dry pairs of the full run and its twin (train pours only; 0 elsewhere)
     choice_seed: tuple[int, ...]
     driver: Callable[[], Any]  # a picklable factory of the policy that drives the full episode
 
@@ -199,21 +216,32 @@ def _run(env, seed: int, options: dict, actions: list[np.ndarray], wanted: set[i
     return kept
 
 
-def _drive(env, seed: int, driver: Callable[[], Any]) -> tuple[list[np.ndarray], list[int]]:
-    """The full episode under the driver policy (no rendering): its actions and the steps with a stream."""
+def _drive(env, seed: int, driver: Callable[[], Any]) -> tuple[list[np.ndarray], list[int], list[int]]:
+    """The full episode under the driver policy (no rendering): its actions, the steps with a stream, and the
+    tilted steps with none in the air."""
     obs, _ = env.reset(seed=seed)
     pol = driver()
     pol.reset()
-    actions, flowing = [], []
+    actions, flowing, dry = [], [], []
     for t in range(1, MAX_EPISODE_STEPS + 1):
         a = np.asarray(pol.act(obs), dtype=np.float32)
         obs, _, terminated, _, info = env.step(a)
         actions.append(a)
-        if info["in_flight"] > 0 and env.tilt_cmd > TILT_MIN:
-            flowing.append(t)
+        if env.tilt_cmd > TILT_MIN:
+            (flowing if info["in_flight"] > 0 else dry).append(t)
         if terminated:
             break
-    return actions, flowing
+    return actions, flowing, dry
+
+
+def _dry_steps(rng: np.random.Generator, flowing: list[int], dry: list[int], k: int) -> list[int]:
+    """Up to ``k`` tilted steps with no stream, half before the pour (full source, empty target) and half after
+    it (the target holds the liquid): the contents a positive shows, without the stream it is labelled for."""
+    if not flowing or k == 0:
+        return []
+    before = [t for t in dry if t <= flowing[0] - DRY_MARGIN]
+    after = [t for t in dry if t >= flowing[-1] + DRY_MARGIN]
+    return sorted(_spread(rng, before, (k + 1) // 2) + _spread(rng, after, k // 2))
 
 
 def _write_png(path: Path, image: np.ndarray) -> None:
@@ -223,24 +251,32 @@ def _write_png(path: Path, image: np.ndarray) -> None:
         raise OSError(f"could not write {path}")
 
 
-def run_job(job: EpisodeJob) -> list[tuple[dict, dict]]:
-    """Run one pair of episodes, write every candidate's files, return (positive, negative) records."""
+JobPairs = list[tuple[dict, dict]]
+
+
+def run_job(job: EpisodeJob) -> tuple[JobPairs, JobPairs]:
+    """Run one pair of episodes, write every candidate's files; return the (positive, negative) records and the
+    hard-negative pairs (a dry frame of the full run, its empty twin; both label 0, marked ``hard_negative``)."""
     env = _env(job.scene, job.motion)
     rng = np.random.default_rng(list(job.choice_seed))
+    dry_steps: list[int] = []
     if job.kind == "pour":
-        actions, flowing = _drive(env, job.seed, job.driver)
+        actions, flowing, dry = _drive(env, job.seed, job.driver)
         chosen = _spread(rng, flowing, job.frames)
+        # a generator of their own: the positives' draws (and so the rest of the dataset) do not move
+        dry_steps = _dry_steps(np.random.default_rng([*job.choice_seed, 1]), flowing, dry, job.hard_negatives)
         variants = (("full", {}), ("empty", {"liquid_ml": 0.0}))
     else:
         actions = [np.zeros(4, dtype=np.float32)] * TAP_STEPS
         chosen = _spread(rng, list(range(2, TAP_STEPS + 1)), job.frames)
         variants = (("on", {"tap": True}), ("off", {"tap": False}))
     if not chosen:
-        return []
-    wanted = set(chosen) | {t - 1 for t in chosen}
+        return [], []
+    wanted = set(chosen) | set(dry_steps)
+    wanted |= {t - 1 for t in wanted}
     runs = []
     for variant, options in variants:
-        kept = _run(env, job.seed, options, actions[: max(chosen)], wanted)
+        kept = _run(env, job.seed, options, actions[: max(wanted)], wanted)
         ep = env.episode
         runs.append((variant, kept, {
             "liquid": ep.liquid.name, "source": ep.source.name, "target": ep.target.name,
@@ -252,32 +288,45 @@ def run_job(job: EpisodeJob) -> list[tuple[dict, dict]]:
     for t in chosen:
         if pos_kept[t][0].liquid_mask.sum() < job.min_liquid_pixels or neg_kept[t][0].liquid_mask.any():
             continue  # not clearly flowing (or, never seen, a "dry" frame with liquid): no pair
-        recs = []
-        for label, (variant, kept, ep_meta), partner in ((1, runs[0], neg_variant), (0, runs[1], pos_variant)):
-            name = f"{job.kind}_{job.index:05d}_t{t:03d}_{variant}.png"
-            frame, meta = kept[t]
-            _write_png(split_dir / "images" / name, frame.rgb)
-            _write_png(split_dir / "prev" / name, kept[t - 1][0].rgb)
-            _write_png(split_dir / MASK_DIRS[job.split] / name, frame.liquid_mask.astype(np.uint8) * 255)
-            rec = {
-                "file": f"images/{name}",
-                "label": label,
-                "kind": job.kind,
-                "variant": variant,
-                "pair": f"images/{job.kind}_{job.index:05d}_t{t:03d}_{partner}.png",
-                "prev": f"prev/{name}",
-                "liquid_pixels": int(frame.liquid_mask.sum()),
-                **ep_meta,
-                "motion": job.motion,
-                "episode": job.index,
-                "episode_seed": job.seed,
-                **meta,
-            }
-            if job.split != "train":
-                rec["mask"] = f"{MASK_DIRS[job.split]}/{name}"
-            recs.append(rec)
-        pairs.append((recs[0], recs[1]))
-    return pairs
+        pairs.append(_write_pair(job, split_dir, runs, t, (1, 0)))
+    hard = []
+    for t in dry_steps:
+        if pos_kept[t][0].liquid_mask.any() or neg_kept[t][0].liquid_mask.any():
+            continue  # a drop in the air after all: not a clean negative
+        hard.append(_write_pair(job, split_dir, runs, t, (0, 0)))
+    return pairs, hard
+
+
+def _write_pair(job: EpisodeJob, split_dir: Path, runs: list, t: int, labels: tuple[int, int]) -> tuple[dict, dict]:
+    """Write both runs' files for step ``t``; their records (``labels``: (1, 0) a pair, (0, 0) a hard negative)."""
+    (pos_variant, _, _), (neg_variant, _, _) = runs
+    recs = []
+    for label, (variant, kept, ep_meta), partner in zip(labels, runs, (neg_variant, pos_variant)):
+        name = f"{job.kind}_{job.index:05d}_t{t:03d}_{variant}.png"
+        frame, meta = kept[t]
+        _write_png(split_dir / "images" / name, frame.rgb)
+        _write_png(split_dir / "prev" / name, kept[t - 1][0].rgb)
+        _write_png(split_dir / MASK_DIRS[job.split] / name, frame.liquid_mask.astype(np.uint8) * 255)
+        rec = {
+            "file": f"images/{name}",
+            "label": label,
+            "kind": job.kind,
+            "variant": variant,
+            "pair": f"images/{job.kind}_{job.index:05d}_t{t:03d}_{partner}.png",
+            "prev": f"prev/{name}",
+            "liquid_pixels": int(frame.liquid_mask.sum()),
+            **ep_meta,
+            "motion": job.motion,
+            "episode": job.index,
+            "episode_seed": job.seed,
+            **meta,
+        }
+        if labels == (0, 0):
+            rec["hard_negative"] = True
+        if job.split != "train":
+            rec["mask"] = f"{MASK_DIRS[job.split]}/{name}"
+        recs.append(rec)
+    return recs[0], recs[1]
 
 
 # --- the whole dataset --------------------------------------------------------------------
@@ -285,9 +334,10 @@ def _jobs(cfg: CollectConfig, out: Path, split: str, kind: str, start: int, coun
           driver: Callable[[], Any]) -> list[EpisodeJob]:
     split_id, kind_id = SPLITS.index(split), ("pour", "tap").index(kind)
     frames = cfg.frames_per_episode if kind == "pour" else cfg.frames_per_tap_episode
+    hard = cfg.hard_negatives_per_episode if (split, kind) == ("train", "pour") else 0
     return [
         EpisodeJob(split, kind, i, cfg.episode_seed(split, kind, i), MOTION_MODES[i % len(MOTION_MODES)],
-                   cfg.scene_for(split), str(out / split), frames, cfg.min_liquid_pixels,
+                   cfg.scene_for(split), str(out / split), frames, cfg.min_liquid_pixels, hard,
                    (cfg.seed, split_id, kind_id, i), driver)
         for i in range(start, start + count)
     ]
@@ -394,6 +444,7 @@ def collect(
     t0 = time.perf_counter()
     _prepare(out, overwrite, cfg)
     pools: dict[tuple[str, str], list] = {}
+    hard: dict[str, list] = {split: [] for split in cfg.splits}  # every one is kept: no draw, no surplus
     next_index: dict[tuple[str, str], int] = {}
     todo: list[EpisodeJob] = []
     for (split, kind), count in _plan(cfg).items():
@@ -407,8 +458,9 @@ def collect(
             if not todo:
                 break
             results = pool.map(run_job, todo, chunksize=1) if pool else map(run_job, todo)
-            for job, pairs in zip(todo, results):
+            for job, (pairs, hard_pairs) in zip(todo, results):
                 pools[(job.split, job.kind)].extend(pairs)
+                hard[job.split].extend(hard_pairs)
                 episodes += 1
                 if progress:
                     progress(1)
@@ -440,16 +492,19 @@ def collect(
                     chosen.extend(pair)
                 else:
                     _remove_pair_files(out, split, pair)
+        chosen.extend(rec for pair in hard[split] for rec in pair)  # last: the records before them do not move
         write_text_atomic(out / split / "manifest.jsonl", "".join(json.dumps(rec, sort_keys=True) + "\n"
                                                                   for rec in chosen))
         summary["sizes"][split] = len(chosen)
         summary["counts"][split] = _counts(chosen)
+        summary["counts"][split]["hard_negative"] = sum(1 for r in chosen if r.get("hard_negative"))
     summary.update(
         scenes={s: cfg.scene_for(s).name for s in cfg.splits},
         tap_fraction=cfg.tap_fraction,
         frames_per_episode=cfg.frames_per_episode,
         frames_per_tap_episode=cfg.frames_per_tap_episode,
         min_liquid_pixels=cfg.min_liquid_pixels,
+        hard_negatives_per_episode=cfg.hard_negatives_per_episode,
         episodes=episodes,
         workers=workers,
         generation_seconds=round(time.perf_counter() - t0, 1),

@@ -49,7 +49,8 @@ def test_train_dataset_never_reads_a_mask(copy, monkeypatch):
         return real_imread(path, *a, **k)
 
     monkeypatch.setattr(cv2, "imread", guarded)
-    train = LiquidClassificationDataset(copy, "train", return_prev=True, generator=torch.Generator().manual_seed(0))
+    train = LiquidClassificationDataset(copy, "train", return_prev=True, hard_negatives=True,
+                                        generator=torch.Generator().manual_seed(0))
     items = [train[i] for i in range(len(train))]
     assert len(items) == len(read_manifest(copy / "train")) and set(opened) == {"images", "prev"}
     assert [int(it["label"]) for it in items] == [r["label"] for r in train.records]
@@ -119,7 +120,8 @@ def test_normalisation_round_trip():
 def test_check_passes_on_a_good_dataset_and_cli_exit_codes(ds, capsys):
     rep = check_dataset(ds)
     assert rep.ok, rep.format()
-    assert rep.sizes == {"train": 24, "test_seen": 8, "test_unseen": 8, "validation": 8}
+    hard = sum(1 for r in read_manifest(ds / "train") if r.get("hard_negative"))
+    assert hard > 0 and rep.sizes == {"train": 24 + hard, "test_seen": 8, "test_unseen": 8, "validation": 8}
     assert main(["dataset", "check", str(ds)]) == 0
     assert "OK" in capsys.readouterr().out
     assert main(["dataset", "check", str(ds / "nope")]) == 2
@@ -138,6 +140,7 @@ def test_check_names_every_broken_file(copy, capsys):
     cv2.imwrite(str(grey), m)
     missing_prev = copy / "test_unseen" / read_manifest(copy / "test_unseen")[2]["prev"]
     missing_prev.unlink()
+    bad_line = len(read_manifest(copy / "train")) + 1
     with (copy / "train" / "manifest.jsonl").open("a") as f:
         f.write("{not json\n")
     assert main(["dataset", "check", str(copy)]) == 1
@@ -145,13 +148,13 @@ def test_check_names_every_broken_file(copy, capsys):
     for path, why in ((bad_img, "corrupt"), (missing_mask, "not found"), (grey, "not binary"),
                       (missing_prev, "not found")):
         assert any(str(path) in line and why in line for line in out.splitlines()), (path, out)
-    assert "manifest.jsonl:25: not valid JSON" in out
+    assert f"manifest.jsonl:{bad_line}: not valid JSON" in out
 
     with pytest.raises(DatasetError, match=str(bad_img)):
         LiquidSegmentationDataset(copy, "test_seen")[0]
     with pytest.raises(DatasetError, match=str(missing_mask)):
         LiquidSegmentationDataset(copy, "test_seen")[1]
-    with pytest.raises(DatasetError, match="manifest.jsonl:25"):
+    with pytest.raises(DatasetError, match=f"manifest.jsonl:{bad_line}"):
         LiquidClassificationDataset(copy, "train")
 
 

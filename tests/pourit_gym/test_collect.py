@@ -44,13 +44,14 @@ def test_exact_sizes_balance_and_tap_share(ds):
     meta = json.loads((ds / "dataset.json").read_text())
     cfg = CollectConfig.small()
     for split in SPLITS:
-        recs = read_manifest(ds / split)
-        assert len(recs) == SMALL_SIZES[split] == meta["sizes"][split]
+        everything = read_manifest(ds / split)
+        recs = [r for r in everything if not r.get("hard_negative")]  # test_collect_hard_negatives.py has those
+        assert len(recs) == SMALL_SIZES[split] and len(everything) == meta["sizes"][split]
         labels = [r["label"] for r in recs]
         assert sum(labels) * 2 == len(labels)
         tap_pos = sum(1 for r in recs if r["kind"] == "tap" and r["label"] == 1)
         assert tap_pos == cfg.pairs_needed(split)["tap"] >= 1
-        assert len(list((ds / split / "images").iterdir())) == len(recs)  # surplus pairs removed, files and all
+        assert len(list((ds / split / "images").iterdir())) == len(everything)  # surplus pairs removed, files and all
 
 
 def test_a_positive_and_its_negative_share_the_trajectory(ds):
@@ -58,7 +59,7 @@ def test_a_positive_and_its_negative_share_the_trajectory(ds):
         recs = {r["file"]: r for r in read_manifest(ds / split)}
         for r in recs.values():
             p = recs[r["pair"]]
-            assert p["pair"] == r["file"] and p["label"] == 1 - r["label"]
+            assert p["pair"] == r["file"] and p["label"] == (0 if r.get("hard_negative") else 1 - r["label"])
             for key in ("episode_seed", "frame", "time", "tilt", "camera", "true_poses",
                         "liquid", "source", "target", "background", "motion"):
                 assert p[key] == r[key], (r["file"], key)

@@ -1,0 +1,89 @@
+"""Hard negatives: dry frames of the full run beside their empty twins, in train only, and nothing else moves."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from perception.data import LiquidClassificationDataset, LiquidSegmentationDataset
+from perception.dataset_format import SPLITS, read_manifest
+from perception.dataset_tools import check_dataset
+from perception.train import PairedBatchSampler
+from perception.train_config import TrainConfig
+from policies import PoseOnlyPourer
+from pourit_gym.collect import CollectConfig, collect
+
+
+def _hard(root: Path, split: str) -> list[dict]:
+    return [r for r in read_manifest(root / split) if r.get("hard_negative")]
+
+
+def test_hard_negatives_are_dry_full_frames_with_their_empty_twins_in_train_only(small_dataset):
+    hard = {r["file"]: r for r in _hard(small_dataset, "train")}
+    assert len(hard) >= 4 and all(r["label"] == 0 and r["kind"] == "pour" for r in hard.values())
+    for split in SPLITS[1:]:
+        assert _hard(small_dataset, split) == []  # the test and validation splits keep the paper's format
+    full = [r for r in hard.values() if r["variant"] == "full"]
+    assert len(full) * 2 == len(hard)
+    differ = []
+    for r in full:
+        twin = hard[r["pair"]]
+        assert twin["variant"] == "empty" and twin["pair"] == r["file"] and twin["frame"] == r["frame"]
+        assert r["volume_ml"] > 0 and twin["volume_ml"] == 0 and r["liquid_pixels"] == twin["liquid_pixels"] == 0
+        mask = cv2.imread(str(small_dataset / "train" / "masks_full_supervision" / Path(r["file"]).name), 0)
+        assert not mask.any()  # no liquid in the air: label 0 is the truth
+        a, b = (cv2.imread(str(small_dataset / "train" / x["file"])).astype(int) for x in (r, twin))
+        differ.append(bool((np.abs(a - b).max(-1) > 0).any()))
+    assert sum(differ) >= len(full) // 2  # the contents show (the cue they take away; not in an opaque bottle)
+    assert json.loads((small_dataset / "dataset.json").read_text())["counts"]["train"]["hard_negative"] == len(hard)
+    assert check_dataset(small_dataset).ok
+
+
+def test_without_hard_negatives_every_other_file_is_byte_identical(small_dataset, tmp_path):
+    plain = tmp_path / "plain"
+    collect(plain, CollectConfig.small(hard_negatives_per_episode=0), driver=PoseOnlyPourer)
+    assert _hard(plain, "train") == []
+    for split in SPLITS:
+        kept = [r for r in read_manifest(small_dataset / split) if not r.get("hard_negative")]
+        assert kept == read_manifest(plain / split)  # the same records, in the same order
+        for r in kept:
+            assert (plain / split / r["file"]).read_bytes() == (small_dataset / split / r["file"]).read_bytes()
+    with pytest.raises(ValueError, match="hard_negatives_per_episode"):
+        CollectConfig.small(hard_negatives_per_episode=-1)
+
+
+def test_training_reads_hard_negatives_only_when_asked_and_pairs_them(small_dataset):
+    plain = LiquidClassificationDataset(small_dataset, "train", augment=False)
+    both = LiquidClassificationDataset(small_dataset, "train", augment=False, hard_negatives=True)
+    n_hard = len(_hard(small_dataset, "train"))
+    assert len(both) == len(plain) + n_hard and not any(r.get("hard_negative") for r in plain.records)
+    seg = LiquidSegmentationDataset(small_dataset, "train", full_supervision=True, hard_negatives=True)
+    assert len(seg) == len(both)
+    sampler = PairedBatchSampler(both.records, 4, torch.Generator().manual_seed(0))
+    hard_pairs = [(i, j) for i, j in sampler.pairs if both.records[i].get("hard_negative")]
+    assert len(hard_pairs) * 2 == n_hard  # each hard pair once
+    for i, j in hard_pairs:
+        assert both.records[i]["pair"] == both.records[j]["file"] and both.labels[i] == both.labels[j] == 0
+    assert len(sampler.pairs) == len(PairedBatchSampler(plain.records, 4, torch.Generator()).pairs) + len(hard_pairs)
+    with pytest.raises(ValueError, match="hard_negatives"):
+        TrainConfig(hard_negatives="yes")
+
+
+def test_check_flags_a_hard_negative_whose_twin_is_a_positive(small_dataset, tmp_path):
+    import shutil
+
+    copy = tmp_path / "ds"
+    shutil.copytree(small_dataset, copy)
+    path = copy / "train" / "manifest.jsonl"
+    recs = read_manifest(copy / "train")
+    hard = next(r for r in recs if r.get("hard_negative"))
+    positive = next(r for r in recs if r["label"] == 1)
+    hard["pair"] = positive["file"]
+    path.write_text("".join(json.dumps(r) + "\n" for r in recs))
+    report = check_dataset(copy)
+    assert not report.ok and any("hard-negative twin" in p.message for p in report.problems)
