@@ -13,7 +13,8 @@ from torch import Tensor, nn
 
 from perception.cam import normalise_cam
 
-__all__ = ["feature_contrast_loss", "ContrastLoss", "total_loss", "flip_equivariance_loss", "SIM_MIN", "SIM_MAX"]
+__all__ = ["feature_contrast_loss", "ContrastLoss", "total_loss", "flip_equivariance_loss", "scale_equivariance_loss",
+           "SIM_MIN", "SIM_MAX"]
 
 SIM_MIN, SIM_MAX = 5e-4, 0.9995  # keeps both logs finite
 DEFAULT_MAX_PAIRS = 4_000_000    # about 16 MB per similarity matrix in float32
@@ -111,6 +112,20 @@ def total_loss(l_cls: Tensor, l_pos: Tensor, l_neg: Tensor, step: int, warmup_st
     return loss
 
 
+def _equivariance_loss(cam: Tensor, cam_back: Tensor, labels: Tensor) -> Tensor:
+    """Mean |n(a) - n(b)| over the positive images; n is the per-image min-max normalisation."""
+    positive = labels.reshape(-1) > 0.5
+    if not positive.any():
+        return (cam.sum() + cam_back.sum()) * 0.0
+    return (normalise_cam(cam[positive]) - normalise_cam(cam_back[positive])).abs().mean()
+
+
+def _check_maps(cam: Tensor, other: Tensor, same_shape: bool) -> None:
+    if cam.ndim != 3 or other.ndim != 3 or (same_shape and cam.shape != other.shape) or cam.shape[0] != other.shape[0]:
+        what = "of one shape" if same_shape else "of one batch"
+        raise ValueError(f"cams must be two (B, h, w) maps {what}, got {tuple(cam.shape)} and {tuple(other.shape)}")
+
+
 def flip_equivariance_loss(cam: Tensor, cam_of_flip: Tensor, labels: Tensor) -> Tensor:
     """Mean |n(CAM(x)) - n(flip(CAM(flip x)))| over the positive images; n is the per-image min-max normalisation.
 
@@ -120,11 +135,20 @@ def flip_equivariance_loss(cam: Tensor, cam_of_flip: Tensor, labels: Tensor) -> 
     left out (their min-max would stretch noise to full range). It compares an image with its own mirror, never
     with its empty twin (SPEC §7).
     """
-    if cam.shape != cam_of_flip.shape or cam.ndim != 3:
-        raise ValueError(f"cams must be two (B, h, w) maps of one shape, got {tuple(cam.shape)} and "
-                         f"{tuple(cam_of_flip.shape)}")
-    positive = labels.reshape(-1) > 0.5
-    if not positive.any():
-        return (cam.sum() + cam_of_flip.sum()) * 0.0
-    a, b = normalise_cam(cam[positive]), normalise_cam(cam_of_flip[positive].flip(-1))
-    return (a - b).abs().mean()
+    _check_maps(cam, cam_of_flip, same_shape=True)
+    return _equivariance_loss(cam, cam_of_flip.flip(-1), labels)
+
+
+def scale_equivariance_loss(cam: Tensor, cam_of_small: Tensor, labels: Tensor) -> Tensor:
+    """Mean |n(resize(CAM(x))) - n(CAM(resize x))| over the positive images, at the smaller map's size.
+
+    The flip term cannot rule out an offset *relative to the scene's layout*: a CAM 30 px on the far side of the
+    stream from the source mirrors with the image and is flip-equivariant (stage-1 seeds that "collapse" do
+    exactly this). A convolution's offset is fixed in pixels, so on the image shrunk by a factor it lands in
+    another place than the shrunk map's: comparing the two (as SEAM does) rules out offsets in every direction.
+    An image is compared with a resized copy of itself only, never with its twin (SPEC §7).
+    """
+    _check_maps(cam, cam_of_small, same_shape=False)
+    resized = F.interpolate(cam[:, None], size=cam_of_small.shape[-2:], mode="bilinear", align_corners=False,
+                            antialias=True)[:, 0]
+    return _equivariance_loss(resized, cam_of_small, labels)

@@ -5,7 +5,8 @@ small object on top of :class:`LearnedMethod`. Two bases hold what methods share
 
 * :class:`CamMethod` — a :class:`~perception.models.classifier.PourItClassifier` whose score map is its CAM
   (:func:`perception.cam.generate_cam`, prediction-gated); a CAM variant swaps :attr:`CamMethod.cam_fn`. Its
-  :meth:`CamMethod.forward_train` adds the optional flip-equivariance term (config ``flip_equivariance``).
+  :meth:`CamMethod.forward_train` adds the optional equivariance terms (config ``flip_equivariance``,
+  ``scale_equivariance``).
 * :class:`DenseMethod` — a :class:`~perception.models.decoder.DenseLiquidNet` whose score map is its decoder's
   (:meth:`~perception.models.decoder.DenseLiquidNet.score_map`).
 """
@@ -15,10 +16,11 @@ from __future__ import annotations
 from typing import ClassVar
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 from perception.cam import CamFn, cam_from_features, generate_cam
-from perception.losses import flip_equivariance_loss
+from perception.losses import flip_equivariance_loss, scale_equivariance_loss
 from perception.models.classifier import PourItClassifier
 from perception.models.decoder import DenseLiquidNet
 from perception.train_config import TrainConfig
@@ -39,7 +41,8 @@ class LearnedMethod:
     dense: ClassVar[bool] = False  # whether the model has a dense (decoder) head
     reads_train_masks: ClassVar[bool] = False  # True only for full supervision: the train loop then loads the masks
     uses_teacher: ClassVar[bool] = False  # True for stage 2: it reads ``teacher_checkpoint``
-    flip_equivariant: ClassVar[bool] = False  # True where ``flip_equivariance`` means something (a CAM score map)
+    # True where ``flip_equivariance`` and ``scale_equivariance`` mean something (a CAM score map)
+    flip_equivariant: ClassVar[bool] = False
 
     def __init__(self, cfg: TrainConfig) -> None:
         self.cfg = cfg
@@ -47,9 +50,10 @@ class LearnedMethod:
         if cfg.teacher_checkpoint is not None and not self.uses_teacher:
             raise ValueError(f"config teacher_checkpoint {cfg.teacher_checkpoint!r}: {name} has no teacher "
                              "(stage-2 methods do)")
-        if cfg.flip_equivariance and not self.flip_equivariant:
-            raise ValueError(f"config flip_equivariance {cfg.flip_equivariance!r}: {name} has no CAM score map to "
-                             "make flip-equivariant (CAM methods do)")
+        for key in ("flip_equivariance", "scale_equivariance"):
+            if getattr(cfg, key) and not self.flip_equivariant:
+                raise ValueError(f"config {key} {getattr(cfg, key)!r}: {name} has no CAM score map to make "
+                                 "equivariant (CAM methods do)")
 
     def model_kwargs(self) -> dict:
         """The architecture keywords of the config that every model class takes."""
@@ -99,20 +103,33 @@ class CamMethod(LearnedMethod):
         return PourItClassifier(self.cfg.backbone, **self.model_kwargs())
 
     def forward_train(self, model: nn.Module, images: Tensor, labels: Tensor) -> tuple[Tensor, Tensor, Tensor | None]:
-        """Logits and F4 of a training batch, and the flip-equivariance term (None when its weight is 0).
+        """Logits and F4 of a training batch, and the weighted equivariance terms (None when both weights are 0).
 
-        With the term on, the batch and its mirror go through one forward pass, so BatchNorm's running averages move
-        once per iteration; its batch statistics are nearly those of the batch alone (a mirror has the same pixels,
-        which strided convolutions sample at other places).
+        With the flip term on, the batch and its mirror go through one forward pass, so BatchNorm's running averages
+        move once per iteration; its batch statistics are nearly those of the batch alone (a mirror has the same
+        pixels, which strided convolutions sample at other places). The scale term's shrunk batch is a second pass.
         """
-        if not self.cfg.flip_equivariance:
+        cfg = self.cfg
+        if not (cfg.flip_equivariance or cfg.scale_equivariance):
             logits, f4 = model(images)
             return logits, f4, None
         n = images.shape[0]
-        logits, f4 = model(torch.cat([images, images.flip(-1)]))
         weight = model.classifier.weight
-        l_eq = flip_equivariance_loss(self.cam_fn(f4[:n], weight), self.cam_fn(f4[n:], weight), labels)
-        return logits[:n], f4[:n], l_eq
+        l_eq = torch.zeros(())
+        if cfg.flip_equivariance:
+            logits, f4 = model(torch.cat([images, images.flip(-1)]))
+            l_eq = cfg.flip_equivariance * flip_equivariance_loss(self.cam_fn(f4[:n], weight),
+                                                                  self.cam_fn(f4[n:], weight), labels)
+            logits, f4 = logits[:n], f4[:n]
+        else:
+            logits, f4 = model(images)
+        if cfg.scale_equivariance:
+            small = F.interpolate(images, scale_factor=cfg.equivariance_scale, mode="bilinear", align_corners=False,
+                                  antialias=True)
+            _, f4_small = model(small)
+            l_eq = l_eq + cfg.scale_equivariance * scale_equivariance_loss(
+                self.cam_fn(f4, weight), self.cam_fn(f4_small, weight), labels)
+        return logits, f4, l_eq
 
     def score_map(self, model: nn.Module, images: Tensor, flip: bool = True) -> tuple[Tensor, Tensor]:
         return generate_cam(model, images, flip=flip, gate="pred", cam_fn=self.cam_fn)

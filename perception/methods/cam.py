@@ -1,7 +1,7 @@
 """Plain CAM (the paper's CAM baseline): the PourIt! classifier trained with the classification loss alone.
 
 ``use_pos``/``use_neg``/``contrast_*`` in the config have no effect here: there is no contrast to switch;
-``flip_equivariance`` > 0 adds the flip-equivariance term.
+``flip_equivariance`` / ``scale_equivariance`` > 0 add the equivariance terms.
 """
 
 from __future__ import annotations
@@ -20,4 +20,4 @@ class PlainCam(CamMethod):
         l_cls = classification_loss(logits, batch["label"])
         if l_eq is None:
             return l_cls, logits, self.parts(l_cls)
-        return l_cls + self.cfg.flip_equivariance * l_eq, logits, self.parts(l_cls, l_eq=l_eq)
+        return l_cls + l_eq, logits, self.parts(l_cls, l_eq=l_eq)

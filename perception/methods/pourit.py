@@ -3,8 +3,8 @@
 The contrast's foreground is the CAM of the very same forward pass (on the F4 grid, label-gated, no gradient)
 thresholded at ``contrast_eps``. ``use_pos``/``use_neg`` are the Tab. 4 ablation switches (a term switched off is
 still computed and logged while the other is on, but not added), ``contrast_weight`` weighs both terms;
-``flip_equivariance`` > 0 adds that weight times ``l_eq`` (:meth:`~perception.methods.base.CamMethod.forward_train`)
-from the first iteration.
+``flip_equivariance`` / ``scale_equivariance`` > 0 add the weighted equivariance terms ``l_eq``
+(:meth:`~perception.methods.base.CamMethod.forward_train`) from the first iteration.
 """
 
 from __future__ import annotations
@@ -43,4 +43,4 @@ class PourIt(CamMethod):
                           pos_weight=w, neg_weight=w)
         if l_eq is None:
             return loss, logits, self.parts(l_cls, l_pos=l_pos, l_neg=l_neg)
-        return loss + cfg.flip_equivariance * l_eq, logits, self.parts(l_cls, l_pos=l_pos, l_neg=l_neg, l_eq=l_eq)
+        return loss + l_eq, logits, self.parts(l_cls, l_pos=l_pos, l_neg=l_neg, l_eq=l_eq)

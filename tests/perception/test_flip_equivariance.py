@@ -1,4 +1,4 @@
-"""The flip-equivariance term on the CAM: what it measures, how CAM methods add it, who refuses it."""
+"""The equivariance terms on the CAM (flip, scale): what they measure, how CAM methods add them, who refuses them."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import json
 import pytest
 import torch
 
-from perception.losses import flip_equivariance_loss
+from perception.losses import flip_equivariance_loss, scale_equivariance_loss
 from perception.methods.loader import make_method
 from perception.train import TrainConfig, train
 
@@ -44,9 +44,37 @@ def test_cam_methods_add_the_weighted_term_and_log_it(name):
     loss, logits, parts = on.losses(model, batch, step=0)
     parts = {k: float(v.detach()) for k, v in parts.items()}
     assert parts["l_eq"] > 0 and logits.shape == (4, 1)
-    assert float(loss.detach()) == pytest.approx(parts["l_cls"] + 0.5 * parts["l_eq"], rel=1e-5)
+    assert float(loss.detach()) == pytest.approx(parts["l_cls"] + parts["l_eq"], rel=1e-5)  # l_eq: weighted
     torch.testing.assert_close(logits, logits_off, atol=1e-4, rtol=1e-4)  # the batch's own logits, not the mirror's
     loss.backward()
+    _, _, full = make_method(TrainConfig(method=name, flip_equivariance=1.0, **SMALL)).losses(model, batch, step=0)
+    assert float(full["l_eq"].detach()) == pytest.approx(2 * parts["l_eq"], rel=1e-5)
+    both = make_method(TrainConfig(method=name, flip_equivariance=0.5, scale_equivariance=0.5, **SMALL))
+    loss_b, logits_b, parts_b = both.losses(model, batch, step=0)
+    assert float(parts_b["l_eq"].detach()) > parts["l_eq"]  # the scale term adds to the flip term
+    parts_b = {k: float(v.detach()) for k, v in parts_b.items()}
+    assert float(loss_b.detach()) == pytest.approx(parts_b["l_cls"] + parts_b["l_eq"], rel=1e-5)
+    torch.testing.assert_close(logits_b, logits_off, atol=1e-4, rtol=1e-4)  # the shrunk batch's logits are unused
+    loss_b.backward()
+
+
+def test_the_scale_term_is_zero_for_a_map_that_scales_with_the_image_and_not_for_a_fixed_offset():
+    y, x = torch.meshgrid(torch.arange(32.0), torch.arange(32.0), indexing="ij")
+    ys, xs = torch.meshgrid(torch.arange(24.0), torch.arange(24.0), indexing="ij")
+
+    def blob(yy, xx, cy, cx, sigma):
+        return torch.exp(-((yy - cy) ** 2 + (xx - cx) ** 2) / (2 * sigma**2))
+
+    s = 24 / 32  # a stream at (16, 12) in the 32-cell map is at s * (16, 12) in the shrunk image's map
+    cam = torch.stack([blob(y, x, 16, 12, 3.0)] * 2)
+    same = torch.stack([blob(ys, xs, 16 * s + (s - 1) / 2, 12 * s + (s - 1) / 2, 3.0 * s)] * 2)
+    offset = torch.stack([blob(ys, xs, 16 * s, (12 - 8) * s + 8, 3.0 * s)] * 2)  # 8 cells aside at either scale
+    labels = torch.tensor([1.0, 1.0])
+    equivariant = float(scale_equivariance_loss(cam, same, labels))
+    assert equivariant < 0.02 and float(scale_equivariance_loss(cam, offset, labels)) > 5 * equivariant
+    assert float(scale_equivariance_loss(cam, offset, torch.zeros(2))) == 0.0  # no positive: no term
+    with pytest.raises(ValueError, match="one batch"):
+        scale_equivariance_loss(cam, same[:1], labels)
 
 
 def test_methods_without_a_cam_score_map_refuse_the_term():
@@ -55,6 +83,10 @@ def test_methods_without_a_cam_score_map_refuse_the_term():
             make_method(TrainConfig(method=name, backbone="mit_b0", flip_equivariance=0.1))
     with pytest.raises(ValueError, match="flip_equivariance.*-1"):
         TrainConfig(flip_equivariance=-1.0)
+    with pytest.raises(ValueError, match=r"scale_equivariance 0.1.*afa.*no CAM"):
+        make_method(TrainConfig(method="afa", backbone="mit_b0", scale_equivariance=0.1))
+    with pytest.raises(ValueError, match="equivariance_scale.*1.5"):
+        TrainConfig(equivariance_scale=1.5)
 
 
 def test_a_cnn_cam_trains_with_the_term(small_dataset, tmp_path):
