@@ -33,22 +33,24 @@ from perception.output_files import check_writable, write_text_atomic
 THRESHOLDS = (0.15, 0.25, 0.35, 0.45, 0.55, 0.65)
 
 
-def load_cam_model(path: Path) -> Teacher:
-    """A stage-1 checkpoint (or a stage-2 one, for a further round) as the teacher it would be (eval, frozen)."""
+def load_cam_model(path: Path, what: str = "--teacher") -> Teacher:
+    """A stage-1 checkpoint (or a stage-2 one, for a further round) as the teacher it would be (eval, frozen);
+    errors name it as ``what``."""
     if not path.is_file():
-        raise ValueError(f"--teacher {str(path)!r} not found")
-    cfg = read_checkpoint_config(path, f"--teacher {str(path)!r}:")
+        raise ValueError(f"{what} {str(path)!r} not found")
+    cfg = read_checkpoint_config(path, f"{what} {str(path)!r}:")
     method = make_method(cfg)
     if not isinstance(method, (CamMethod, SelfTraining)):
-        raise ValueError(f"--teacher {str(path)!r} is a {cfg.method!r} model: a teacher is a CAM method's "
+        raise ValueError(f"{what} {str(path)!r} is a {cfg.method!r} model: a teacher is a CAM method's "
                          "(or a stage-2 student's, for a further round)")
     return frozen_teacher(method, path)
 
 
 @torch.no_grad()
 def refined_maps(teacher: Teacher, dataset: str | Path, split: str, limit: int | None = None,
-                 batch: int = 16) -> tuple[torch.Tensor, torch.Tensor]:
-    """The refined maps (N, S, S) of the split's positives and their true liquid masks (N, S, S) bool."""
+                 batch: int = 16, refine: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
+    """The refined maps (N, S, S) of the split's positives and their true liquid masks (N, S, S) bool
+    (``refine=False``: the teacher's CAM as it is)."""
     cfg = teacher.method.cfg
     ds = LiquidSegmentationDataset(dataset, split, roi=cfg.roi_spec, roi_size=cfg.image_size)
     positives = [i for i, r in enumerate(ds.records) if r.get("label") == 1][:limit]
@@ -60,7 +62,8 @@ def refined_maps(teacher: Teacher, dataset: str | Path, split: str, limit: int |
         items = [ds[i] for i in positives[start:start + batch]]
         images = torch.stack([it["image"] for it in items])
         labels = torch.ones(len(items), 1)
-        maps.append(refine_cam(par, images, teacher.cam(images, labels), labels.reshape(-1) > 0.5))
+        cam = teacher.cam(images, labels)
+        maps.append(refine_cam(par, images, cam, labels.reshape(-1) > 0.5) if refine else cam)
         masks.append(torch.stack([it[key] for it in items]) == 1)
     return torch.cat(maps), torch.cat(masks)
 
