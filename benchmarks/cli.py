@@ -355,9 +355,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tap-fraction", type=float, default=0.17, help="fraction of each split from tap scenes")
     p.add_argument("--frames-per-episode", type=int, default=6, help="pairs sampled per pouring episode")
     p.add_argument("--min-liquid-pixels", type=int, default=15, help="stream pixels for a frame to count as flowing")
-    p.add_argument("--hard-negatives", type=int, default=2, metavar="N",
+    p.add_argument("--hard-negatives", type=int, default=0, metavar="N",
                    help="per train pour: N tilted frames of the full run with no stream, each with its empty twin "
-                        "(label 0 both: the containers' contents are no cue); 0: none")
+                        "(label 0 both: the containers' contents are no cue); default 0: none")
     p.add_argument("--scene-file", type=Path, default=None,
                    help="JSON scene file: replaces the seen/unseen presets for every split")
     p.add_argument("--scene-file-for", action="append", default=[], metavar="SPLIT=PATH",

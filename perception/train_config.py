@@ -65,6 +65,8 @@ class TrainConfig:
     flip_equivariance: float = 0.0  # weight of |CAM(x) - flip(CAM(flip x))| (CAM methods; 0: off)
     scale_equivariance: float = 0.0  # weight of |resize(CAM(x)) - CAM(resize x)| (CAM methods; 0: off)
     equivariance_scale: float = 0.75  # the factor x is shrunk by for the scale term
+    erase_weight: float = 0.0  # weight of the liquid score of each positive with its CAM erased (CAM methods; 0: off)
+    erase_start: int = 200  # iteration the erasing term starts at (the CAM must mean something first)
     # stage 2 (perception/methods/self_training.py): a dense head on a frozen CAM teacher's refined pseudo labels
     teacher_checkpoint: str | None = None  # the stage-1 model.pt (its config beside it names the CAM method)
     pseudo_low: float = 0.35  # refined CAM < low: background; >= high: liquid; between: ignored
@@ -111,10 +113,12 @@ class TrainConfig:
 
     def _check_recipe_options(self) -> None:
         """The augmentation, stage-2 and selection keys (errors name the key and its value)."""
-        for name in ("colour_augment", "flip_equivariance", "scale_equivariance"):
+        for name in ("colour_augment", "flip_equivariance", "scale_equivariance", "erase_weight"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
                 raise ValueError(f"config {name} must be a finite number >= 0, got {v!r}")
+        if not (isinstance(self.erase_start, int) and not isinstance(self.erase_start, bool) and self.erase_start >= 0):
+            raise ValueError(f"config erase_start must be an integer >= 0, got {self.erase_start!r}")
         if not (isinstance(self.equivariance_scale, (int, float)) and 0.25 <= self.equivariance_scale < 1.0):
             raise ValueError(f"config equivariance_scale must be in [0.25, 1), got {self.equivariance_scale!r}")
         if not (isinstance(self.ema_decay, (int, float)) and 0.0 <= self.ema_decay < 1.0):

@@ -14,7 +14,7 @@ not from time. Tap scenes (a faucet over the target, on / off, same seed) add
 variety. Each positive is kept together with its negative partner, so every
 split is exactly balanced and every pair survives into the final set.
 
-Hard negatives (train only, ``hard_negatives_per_episode`` per pour): a tilted
+Hard negatives (train only, ``hard_negatives_per_episode`` per pour, 0 by default): a tilted
 frame of the *full* run with no liquid in the air — before the stream starts
 (full source) or after it stops (the target holds the liquid) — beside the empty
 run at the same instant, both labelled 0 and marked ``"hard_negative": true``.
@@ -90,7 +90,7 @@ class CollectConfig:
     frames_per_episode: int = 6
     frames_per_tap_episode: int = 4
     min_liquid_pixels: int = 15
-    hard_negatives_per_episode: int = 2
+    hard_negatives_per_episode: int = 0  # off: tried, not adopted (README, Perception); pourit collect --hard-negatives
     scene: SceneConfig | None = None
     split_scenes: dict[str, SceneConfig] = field(default_factory=dict)
     splits: tuple[str, ...] = SPLITS

@@ -5,8 +5,8 @@ small object on top of :class:`LearnedMethod`. Two bases hold what methods share
 
 * :class:`CamMethod` — a :class:`~perception.models.classifier.PourItClassifier` whose score map is its CAM
   (:func:`perception.cam.generate_cam`, prediction-gated); a CAM variant swaps :attr:`CamMethod.cam_fn`. Its
-  :meth:`CamMethod.forward_train` adds the optional equivariance terms (config ``flip_equivariance``,
-  ``scale_equivariance``).
+  :meth:`CamMethod.forward_train` adds the optional regularisers (config ``flip_equivariance``,
+  ``scale_equivariance``, ``erase_weight``).
 * :class:`DenseMethod` — a :class:`~perception.models.decoder.DenseLiquidNet` whose score map is its decoder's
   (:meth:`~perception.models.decoder.DenseLiquidNet.score_map`).
 """
@@ -19,7 +19,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from perception.cam import CamFn, cam_from_features, generate_cam
+from perception.cam import CamFn, cam_from_features, generate_cam, normalise_cam
 from perception.losses import flip_equivariance_loss, scale_equivariance_loss
 from perception.models.classifier import PourItClassifier
 from perception.models.decoder import DenseLiquidNet
@@ -27,6 +27,7 @@ from perception.train_config import TrainConfig
 
 __all__ = ["LearnedMethod", "CamMethod", "DenseMethod", "LOSS_PARTS"]
 
+ERASE_SHARPNESS, ERASE_THRESHOLD = 10.0, 0.5  # GAIN's soft mask: sigmoid(10 (CAM - 0.5))
 LOSS_PARTS = ("l_pos", "l_neg", "l_aff", "l_seg")  # logged for every method (zero where a method has no such term)
 
 
@@ -41,7 +42,7 @@ class LearnedMethod:
     dense: ClassVar[bool] = False  # whether the model has a dense (decoder) head
     reads_train_masks: ClassVar[bool] = False  # True only for full supervision: the train loop then loads the masks
     uses_teacher: ClassVar[bool] = False  # True for stage 2: it reads ``teacher_checkpoint``
-    # True where ``flip_equivariance`` and ``scale_equivariance`` mean something (a CAM score map)
+    # True where ``flip_equivariance``, ``scale_equivariance`` and ``erase_weight`` mean something (a CAM score map)
     flip_equivariant: ClassVar[bool] = False
 
     def __init__(self, cfg: TrainConfig) -> None:
@@ -50,10 +51,10 @@ class LearnedMethod:
         if cfg.teacher_checkpoint is not None and not self.uses_teacher:
             raise ValueError(f"config teacher_checkpoint {cfg.teacher_checkpoint!r}: {name} has no teacher "
                              "(stage-2 methods do)")
-        for key in ("flip_equivariance", "scale_equivariance"):
+        for key in ("flip_equivariance", "scale_equivariance", "erase_weight"):
             if getattr(cfg, key) and not self.flip_equivariant:
-                raise ValueError(f"config {key} {getattr(cfg, key)!r}: {name} has no CAM score map to make "
-                                 "equivariant (CAM methods do)")
+                raise ValueError(f"config {key} {getattr(cfg, key)!r}: {name} has no CAM score map to regularise "
+                                 "(CAM methods do)")
 
     def model_kwargs(self) -> dict:
         """The architecture keywords of the config that every model class takes."""
@@ -102,24 +103,25 @@ class CamMethod(LearnedMethod):
     def build_model(self) -> PourItClassifier:
         return PourItClassifier(self.cfg.backbone, **self.model_kwargs())
 
-    def forward_train(self, model: nn.Module, images: Tensor, labels: Tensor) -> tuple[Tensor, Tensor, Tensor | None]:
-        """Logits and F4 of a training batch, and the weighted equivariance terms (None when both weights are 0).
+    def forward_train(self, model: nn.Module, images: Tensor, labels: Tensor,
+                      step: int) -> tuple[Tensor, Tensor, dict[str, Tensor]]:
+        """Logits and F4 of a training batch, and the weighted regularisers that are on: ``l_eq`` (the equivariance
+        terms, config ``flip_equivariance`` / ``scale_equivariance``) and ``l_erase`` (``erase_weight``, from
+        iteration ``erase_start``). A method adds their sum to its loss and logs each.
 
         With the flip term on, the batch and its mirror go through one forward pass, so BatchNorm's running averages
         move once per iteration; its batch statistics are nearly those of the batch alone (a mirror has the same
-        pixels, which strided convolutions sample at other places). The scale term's shrunk batch is a second pass.
+        pixels, which strided convolutions sample at other places). The shrunk and the erased batches are passes of
+        their own.
         """
         cfg = self.cfg
-        if not (cfg.flip_equivariance or cfg.scale_equivariance):
-            logits, f4 = model(images)
-            return logits, f4, None
+        terms: dict[str, Tensor] = {}
         n = images.shape[0]
         weight = model.classifier.weight
-        l_eq = torch.zeros(())
         if cfg.flip_equivariance:
             logits, f4 = model(torch.cat([images, images.flip(-1)]))
-            l_eq = cfg.flip_equivariance * flip_equivariance_loss(self.cam_fn(f4[:n], weight),
-                                                                  self.cam_fn(f4[n:], weight), labels)
+            terms["l_eq"] = cfg.flip_equivariance * flip_equivariance_loss(self.cam_fn(f4[:n], weight),
+                                                                           self.cam_fn(f4[n:], weight), labels)
             logits, f4 = logits[:n], f4[:n]
         else:
             logits, f4 = model(images)
@@ -127,9 +129,30 @@ class CamMethod(LearnedMethod):
             small = F.interpolate(images, scale_factor=cfg.equivariance_scale, mode="bilinear", align_corners=False,
                                   antialias=True)
             _, f4_small = model(small)
-            l_eq = l_eq + cfg.scale_equivariance * scale_equivariance_loss(
-                self.cam_fn(f4, weight), self.cam_fn(f4_small, weight), labels)
-        return logits, f4, l_eq
+            term = cfg.scale_equivariance * scale_equivariance_loss(self.cam_fn(f4, weight),
+                                                                    self.cam_fn(f4_small, weight), labels)
+            terms["l_eq"] = terms["l_eq"] + term if "l_eq" in terms else term
+        if cfg.erase_weight and step >= cfg.erase_start:
+            terms["l_erase"] = cfg.erase_weight * self.erasing_term(model, images, labels, f4)
+        return logits, f4, terms
+
+    def erasing_term(self, model: nn.Module, images: Tensor, labels: Tensor, f4: Tensor) -> Tensor:
+        """The liquid probability of each positive with its own CAM erased (GAIN's attention mining), to minimise.
+
+        A CAM beside the stream, or on the source's mouth above it, classifies right and localises wrong; erasing
+        such a map leaves the stream in the picture, and the classifier still says "liquid". Asking that the image
+        without its CAM region be scored as dry moves the map onto what the label is about. The soft mask is the
+        per-image min-max CAM through a steep sigmoid (threshold 0.5, as GAIN), the erased pixels are set to the
+        normalised mean colour (0). An image is compared with itself erased, never with its twin (SPEC §7).
+        """
+        positive = labels.reshape(-1) > 0.5
+        if not positive.any():
+            return f4.sum() * 0.0
+        cam = normalise_cam(self.cam_fn(f4[positive], model.classifier.weight))
+        cam = F.interpolate(cam[:, None], size=images.shape[-2:], mode="bilinear", align_corners=False)
+        soft = torch.sigmoid(ERASE_SHARPNESS * (cam - ERASE_THRESHOLD))
+        logits, _ = model(images[positive] * (1.0 - soft))
+        return torch.sigmoid(logits).mean()
 
     def score_map(self, model: nn.Module, images: Tensor, flip: bool = True) -> tuple[Tensor, Tensor]:
         return generate_cam(model, images, flip=flip, gate="pred", cam_fn=self.cam_fn)

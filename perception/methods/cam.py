@@ -1,7 +1,7 @@
 """Plain CAM (the paper's CAM baseline): the PourIt! classifier trained with the classification loss alone.
 
 ``use_pos``/``use_neg``/``contrast_*`` in the config have no effect here: there is no contrast to switch;
-``flip_equivariance`` / ``scale_equivariance`` > 0 add the equivariance terms.
+``flip_equivariance`` / ``scale_equivariance`` / ``erase_weight`` > 0 add those regularisers.
 """
 
 from __future__ import annotations
@@ -16,8 +16,8 @@ class PlainCam(CamMethod):
     """CAM, no feature contrast."""
 
     def losses(self, model: nn.Module, batch: dict, step: int) -> tuple[Tensor, Tensor, dict[str, Tensor]]:
-        logits, _, l_eq = self.forward_train(model, batch["image"], batch["label"])
+        logits, _, terms = self.forward_train(model, batch["image"], batch["label"], step)
         l_cls = classification_loss(logits, batch["label"])
-        if l_eq is None:
+        if not terms:
             return l_cls, logits, self.parts(l_cls)
-        return l_cls + l_eq, logits, self.parts(l_cls, l_eq=l_eq)
+        return l_cls + sum(terms.values()), logits, self.parts(l_cls, **terms)

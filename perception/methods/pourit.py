@@ -3,8 +3,8 @@
 The contrast's foreground is the CAM of the very same forward pass (on the F4 grid, label-gated, no gradient)
 thresholded at ``contrast_eps``. ``use_pos``/``use_neg`` are the Tab. 4 ablation switches (a term switched off is
 still computed and logged while the other is on, but not added), ``contrast_weight`` weighs both terms;
-``flip_equivariance`` / ``scale_equivariance`` > 0 add the weighted equivariance terms ``l_eq``
-(:meth:`~perception.methods.base.CamMethod.forward_train`) from the first iteration.
+``flip_equivariance`` / ``scale_equivariance`` > 0 add the weighted equivariance terms ``l_eq`` from the first
+iteration, ``erase_weight`` > 0 the erasing term ``l_erase`` (:meth:`~perception.methods.base.CamMethod.forward_train`).
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ class PourIt(CamMethod):
         images, labels = batch["image"], batch["label"]
         zero = torch.zeros(())
         l_pos = l_neg = zero
-        logits, f4, l_eq = self.forward_train(model, images, labels)
+        logits, f4, terms = self.forward_train(model, images, labels, step)
         l_cls = classification_loss(logits, labels)
         if (cfg.use_pos or cfg.use_neg) and step >= cfg.warmup_iterations:
             with torch.no_grad():  # the CAM of this very forward pass, on the F4 grid, label-gated
@@ -41,6 +41,6 @@ class PourIt(CamMethod):
         w = cfg.contrast_weight
         loss = total_loss(l_cls, l_pos, l_neg, step, cfg.warmup_iterations, cfg.use_pos, cfg.use_neg,
                           pos_weight=w, neg_weight=w)
-        if l_eq is None:
+        if not terms:
             return loss, logits, self.parts(l_cls, l_pos=l_pos, l_neg=l_neg)
-        return loss + l_eq, logits, self.parts(l_cls, l_pos=l_pos, l_neg=l_neg, l_eq=l_eq)
+        return loss + sum(terms.values()), logits, self.parts(l_cls, l_pos=l_pos, l_neg=l_neg, **terms)

@@ -120,8 +120,7 @@ def test_normalisation_round_trip():
 def test_check_passes_on_a_good_dataset_and_cli_exit_codes(ds, capsys):
     rep = check_dataset(ds)
     assert rep.ok, rep.format()
-    hard = sum(1 for r in read_manifest(ds / "train") if r.get("hard_negative"))
-    assert hard > 0 and rep.sizes == {"train": 24 + hard, "test_seen": 8, "test_unseen": 8, "validation": 8}
+    assert rep.sizes == {"train": 24, "test_seen": 8, "test_unseen": 8, "validation": 8}
     assert main(["dataset", "check", str(ds)]) == 0
     assert "OK" in capsys.readouterr().out
     assert main(["dataset", "check", str(ds / "nope")]) == 2

@@ -95,3 +95,27 @@ def test_a_cnn_cam_trains_with_the_term(small_dataset, tmp_path):
     run = train(cfg, small_dataset, tmp_path / "run", progress=False).parent
     log = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
     assert all(r["l_eq"] > 0 and r["loss"] == pytest.approx(r["l_cls"] + r["l_eq"], rel=1e-5) for r in log)
+
+
+@pytest.mark.parametrize("name", ["pourit", "cam"])
+def test_the_erasing_term_starts_at_its_iteration_and_scores_the_erased_positives(name):
+    batch = {"image": torch.randn(4, 3, 64, 64, generator=torch.Generator().manual_seed(1)),
+             "label": torch.tensor([1.0, 0.0, 1.0, 0.0])}
+    torch.manual_seed(0)
+    method = make_method(TrainConfig(method=name, erase_weight=0.5, erase_start=10, **SMALL))
+    model = method.build_model().eval()
+    _, _, before = method.losses(model, batch, step=9)
+    assert "l_erase" not in before  # not yet: the CAM must mean something first
+    loss, logits, parts = method.losses(model, batch, step=10)
+    value = float(parts["l_erase"].detach())
+    assert 0.0 < value < 0.5  # 0.5 x a mean probability
+    off, _, _ = make_method(TrainConfig(method=name, **SMALL)).losses(model, batch, step=10)
+    assert float(loss.detach()) == pytest.approx(float(off.detach()) + value, rel=1e-5)  # added, nothing else moved
+    loss.backward()
+    assert model.classifier.weight.grad is not None
+    no_positive = {"image": batch["image"], "label": torch.zeros(4)}
+    assert float(method.losses(model, no_positive, step=10)[2]["l_erase"].detach()) == 0.0
+    with pytest.raises(ValueError, match=r"erase_weight 0.1.*supervised.*no CAM"):
+        make_method(TrainConfig(method="supervised", backbone="mit_b0", erase_weight=0.1))
+    with pytest.raises(ValueError, match="erase_start"):
+        TrainConfig(erase_start=-1)

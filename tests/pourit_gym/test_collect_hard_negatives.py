@@ -1,4 +1,5 @@
-"""Hard negatives: dry frames of the full run beside their empty twins, in train only, and nothing else moves."""
+"""Hard negatives (off by default): dry frames of the full run beside their empty twins, in train only, and
+nothing else moves."""
 
 from __future__ import annotations
 
@@ -19,15 +20,23 @@ from policies import PoseOnlyPourer
 from pourit_gym.collect import CollectConfig, collect
 
 
+@pytest.fixture(scope="module")
+def with_hard(tmp_path_factory) -> Path:
+    """The small dataset with two hard negatives per train pour (the default makes none)."""
+    out = tmp_path_factory.mktemp("small_hard")
+    collect(out, CollectConfig.small(hard_negatives_per_episode=2), driver=PoseOnlyPourer, workers=2)
+    return out
+
+
 def _hard(root: Path, split: str) -> list[dict]:
     return [r for r in read_manifest(root / split) if r.get("hard_negative")]
 
 
-def test_hard_negatives_are_dry_full_frames_with_their_empty_twins_in_train_only(small_dataset):
-    hard = {r["file"]: r for r in _hard(small_dataset, "train")}
+def test_hard_negatives_are_dry_full_frames_with_their_empty_twins_in_train_only(with_hard):
+    hard = {r["file"]: r for r in _hard(with_hard, "train")}
     assert len(hard) >= 4 and all(r["label"] == 0 and r["kind"] == "pour" for r in hard.values())
     for split in SPLITS[1:]:
-        assert _hard(small_dataset, split) == []  # the test and validation splits keep the paper's format
+        assert _hard(with_hard, split) == []  # the test and validation splits keep the paper's format
     full = [r for r in hard.values() if r["variant"] == "full"]
     assert len(full) * 2 == len(hard)
     differ = []
@@ -35,34 +44,33 @@ def test_hard_negatives_are_dry_full_frames_with_their_empty_twins_in_train_only
         twin = hard[r["pair"]]
         assert twin["variant"] == "empty" and twin["pair"] == r["file"] and twin["frame"] == r["frame"]
         assert r["volume_ml"] > 0 and twin["volume_ml"] == 0 and r["liquid_pixels"] == twin["liquid_pixels"] == 0
-        mask = cv2.imread(str(small_dataset / "train" / "masks_full_supervision" / Path(r["file"]).name), 0)
+        mask = cv2.imread(str(with_hard / "train" / "masks_full_supervision" / Path(r["file"]).name), 0)
         assert not mask.any()  # no liquid in the air: label 0 is the truth
-        a, b = (cv2.imread(str(small_dataset / "train" / x["file"])).astype(int) for x in (r, twin))
+        a, b = (cv2.imread(str(with_hard / "train" / x["file"])).astype(int) for x in (r, twin))
         differ.append(bool((np.abs(a - b).max(-1) > 0).any()))
     assert sum(differ) >= len(full) // 2  # the contents show (the cue they take away; not in an opaque bottle)
-    assert json.loads((small_dataset / "dataset.json").read_text())["counts"]["train"]["hard_negative"] == len(hard)
-    assert check_dataset(small_dataset).ok
+    assert json.loads((with_hard / "dataset.json").read_text())["counts"]["train"]["hard_negative"] == len(hard)
+    assert check_dataset(with_hard).ok
 
 
-def test_without_hard_negatives_every_other_file_is_byte_identical(small_dataset, tmp_path):
-    plain = tmp_path / "plain"
-    collect(plain, CollectConfig.small(hard_negatives_per_episode=0), driver=PoseOnlyPourer)
+def test_without_hard_negatives_every_other_file_is_byte_identical(with_hard, small_dataset):
+    plain = small_dataset  # the default: none
     assert _hard(plain, "train") == []
     for split in SPLITS:
-        kept = [r for r in read_manifest(small_dataset / split) if not r.get("hard_negative")]
+        kept = [r for r in read_manifest(with_hard / split) if not r.get("hard_negative")]
         assert kept == read_manifest(plain / split)  # the same records, in the same order
         for r in kept:
-            assert (plain / split / r["file"]).read_bytes() == (small_dataset / split / r["file"]).read_bytes()
+            assert (plain / split / r["file"]).read_bytes() == (with_hard / split / r["file"]).read_bytes()
     with pytest.raises(ValueError, match="hard_negatives_per_episode"):
         CollectConfig.small(hard_negatives_per_episode=-1)
 
 
-def test_training_reads_hard_negatives_only_when_asked_and_pairs_them(small_dataset):
-    plain = LiquidClassificationDataset(small_dataset, "train", augment=False)
-    both = LiquidClassificationDataset(small_dataset, "train", augment=False, hard_negatives=True)
-    n_hard = len(_hard(small_dataset, "train"))
+def test_training_reads_hard_negatives_only_when_asked_and_pairs_them(with_hard):
+    plain = LiquidClassificationDataset(with_hard, "train", augment=False)
+    both = LiquidClassificationDataset(with_hard, "train", augment=False, hard_negatives=True)
+    n_hard = len(_hard(with_hard, "train"))
     assert len(both) == len(plain) + n_hard and not any(r.get("hard_negative") for r in plain.records)
-    seg = LiquidSegmentationDataset(small_dataset, "train", full_supervision=True, hard_negatives=True)
+    seg = LiquidSegmentationDataset(with_hard, "train", full_supervision=True, hard_negatives=True)
     assert len(seg) == len(both)
     sampler = PairedBatchSampler(both.records, 4, torch.Generator().manual_seed(0))
     hard_pairs = [(i, j) for i, j in sampler.pairs if both.records[i].get("hard_negative")]
@@ -74,11 +82,11 @@ def test_training_reads_hard_negatives_only_when_asked_and_pairs_them(small_data
         TrainConfig(hard_negatives="yes")
 
 
-def test_check_flags_a_hard_negative_whose_twin_is_a_positive(small_dataset, tmp_path):
+def test_check_flags_a_hard_negative_whose_twin_is_a_positive(with_hard, tmp_path):
     import shutil
 
     copy = tmp_path / "ds"
-    shutil.copytree(small_dataset, copy)
+    shutil.copytree(with_hard, copy)
     path = copy / "train" / "manifest.jsonl"
     recs = read_manifest(copy / "train")
     hard = next(r for r in recs if r.get("hard_negative"))
