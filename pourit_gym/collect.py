@@ -19,8 +19,8 @@ frame of the *full* run with no liquid in the air — before the stream starts
 (full source) or after it stops (the target holds the liquid) — beside the empty
 run at the same instant, both labelled 0 and marked ``"hard_negative": true``.
 A positive shows the containers' contents as well as the stream, its twin
-neither; without these pairs the contents are a second cue for the label, and
-a CAM learns to fire on the liquid inside a glass source. They come last in the
+neither; these pairs take that second cue for the label away (tried against the
+CAM's misplaced seeds, which it did not cure: README, Perception). They come last in the
 manifest and from a generator of their own, so every other record and file is
 byte-identical to a dataset made without them (and training reads them only
 with the config key ``hard_negatives``).
