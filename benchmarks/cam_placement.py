@@ -24,7 +24,7 @@ from pathlib import Path
 
 import torch
 
-from benchmarks.pseudo_labels import load_cam_model, refined_maps
+from benchmarks.pseudo_labels import load_cam_model, positive_maps
 from perception.output_files import check_writable, write_text_atomic
 
 
@@ -69,7 +69,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     rows = []
     for path in args.checkpoints:
         teacher = load_cam_model(path, "checkpoint")
-        cams, truth = refined_maps(teacher, args.dataset, args.split, args.limit, refine=False)
+        cams, truth = positive_maps(teacher, args.dataset, args.split, args.limit, refine=False)
         rows.append({"checkpoint": str(path), "split": args.split, **placement(cams, truth)})
     width = max(len(r["checkpoint"]) for r in rows)
     print(f"CAM placement on {args.split} positives ({args.dataset})")

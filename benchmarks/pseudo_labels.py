@@ -47,10 +47,10 @@ def load_cam_model(path: Path, what: str = "--teacher") -> Teacher:
 
 
 @torch.no_grad()
-def refined_maps(teacher: Teacher, dataset: str | Path, split: str, limit: int | None = None,
+def positive_maps(teacher: Teacher, dataset: str | Path, split: str, limit: int | None = None,
                  batch: int = 16, refine: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
-    """The refined maps (N, S, S) of the split's positives and their true liquid masks (N, S, S) bool
-    (``refine=False``: the teacher's CAM as it is)."""
+    """The teacher's maps (N, S, S) of the split's positives, refined by PAR (``refine=False``: the CAM as it is),
+    and their true liquid masks (N, S, S) bool."""
     cfg = teacher.method.cfg
     ds = LiquidSegmentationDataset(dataset, split, roi=cfg.roi_spec, roi_size=cfg.image_size)
     positives = [i for i, r in enumerate(ds.records) if r.get("label") == 1][:limit]
@@ -102,7 +102,7 @@ def main(argv: list[str] | None = None) -> dict:
     if args.json:
         check_writable(args.json, "--json")
     torch.set_num_threads(args.threads)
-    refined, truth = refined_maps(load_cam_model(args.teacher), args.dataset, args.split, args.limit)
+    refined, truth = positive_maps(load_cam_model(args.teacher), args.dataset, args.split, args.limit)
     single = [band_report(refined, truth, t, t) for t in THRESHOLDS]
     bands = [band_report(refined, truth, low, high) for low, high in args.band]
     print(f"{args.teacher} on {args.split}: {len(truth)} positive frames, {int(truth.sum())} true liquid pixels")

@@ -104,8 +104,8 @@ class PairedBatchSampler(torch.utils.data.Sampler):
         for i, r in enumerate(records):
             if r["label"] == 1 or r.get("hard_negative"):
                 j = index.get(r.get("pair"))
-                what = "positive" if r["label"] == 1 else "hard negative"
                 if j is None:
+                    what = "positive" if r["label"] == 1 else "hard negative"
                     raise ValueError(f"{what} {r['file']!r} has no partner in the manifest (pair={r.get('pair')!r})")
                 if r["label"] == 1 or j > i:
                     self.pairs.append((i, j))

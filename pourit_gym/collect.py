@@ -497,7 +497,6 @@ def collect(
                                                                   for rec in chosen))
         summary["sizes"][split] = len(chosen)
         summary["counts"][split] = _counts(chosen)
-        summary["counts"][split]["hard_negative"] = sum(1 for r in chosen if r.get("hard_negative"))
     summary.update(
         scenes={s: cfg.scene_for(s).name for s in cfg.splits},
         tap_fraction=cfg.tap_fraction,
@@ -522,4 +521,5 @@ def _counts(records: list[dict]) -> dict[str, Any]:
             out[str(r[key])] = out.get(str(r[key]), 0) + 1
         return dict(sorted(out.items()))
 
-    return {"label": tally("label"), "kind": tally("kind"), "liquid": tally("liquid")}
+    return {"label": tally("label"), "kind": tally("kind"), "liquid": tally("liquid"),
+            "hard_negative": sum(1 for r in records if r.get("hard_negative"))}

@@ -42,8 +42,8 @@ class LearnedMethod:
     dense: ClassVar[bool] = False  # whether the model has a dense (decoder) head
     reads_train_masks: ClassVar[bool] = False  # True only for full supervision: the train loop then loads the masks
     uses_teacher: ClassVar[bool] = False  # True for stage 2: it reads ``teacher_checkpoint``
-    # True where ``flip_equivariance``, ``scale_equivariance`` and ``erase_weight`` mean something (a CAM score map)
-    flip_equivariant: ClassVar[bool] = False
+    # True for a CAM score map: where ``flip_equivariance``, ``scale_equivariance`` and ``erase_weight`` mean something
+    has_cam_map: ClassVar[bool] = False
 
     def __init__(self, cfg: TrainConfig) -> None:
         self.cfg = cfg
@@ -52,7 +52,7 @@ class LearnedMethod:
             raise ValueError(f"config teacher_checkpoint {cfg.teacher_checkpoint!r}: {name} has no teacher "
                              "(stage-2 methods do)")
         for key in ("flip_equivariance", "scale_equivariance", "erase_weight"):
-            if getattr(cfg, key) and not self.flip_equivariant:
+            if getattr(cfg, key) and not self.has_cam_map:
                 raise ValueError(f"config {key} {getattr(cfg, key)!r}: {name} has no CAM score map to regularise "
                                  "(CAM methods do)")
 
@@ -97,7 +97,7 @@ class CamMethod(LearnedMethod):
     """A classifier whose score map is its prediction-gated CAM."""
 
     dense = False
-    flip_equivariant = True
+    has_cam_map = True
     cam_fn: ClassVar[CamFn] = staticmethod(cam_from_features)  # (F4, classifier weight) -> raw map (B, h, w)
 
     def build_model(self) -> PourItClassifier:
