@@ -1,6 +1,7 @@
 """How good a stage-1 teacher's pseudo labels are, band by band, on the validation split — no training needed.
 
     python -m benchmarks.pseudo_labels --teacher runs/pourit_cnn_s0/model.pt --band 0.35 0.55 --band 0.15 0.45
+    python -m benchmarks.pseudo_labels --teacher runs/pourit_cnn_s0/model.pt --band 0.15 0.45 --par-colour-scale 0.15
 
 Stage 2 (``perception/methods/self_training.py``) learns from the teacher's label-gated CAM after PAR refinement,
 thresholded into liquid (>= high), background (< low) and ignored (between). Its student can only be as good as
@@ -48,22 +49,24 @@ def load_cam_model(path: Path, what: str = "--teacher") -> Teacher:
 
 @torch.no_grad()
 def positive_maps(teacher: Teacher, dataset: str | Path, split: str, limit: int | None = None,
-                 batch: int = 16, refine: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
-    """The teacher's maps (N, S, S) of the split's positives, refined by PAR (``refine=False``: the CAM as it is),
-    and their true liquid masks (N, S, S) bool."""
+                  batch: int = 16, refine: bool = True, par_colour_scale: float = 0.3,
+                  par_resolution: float = 0.5) -> tuple[torch.Tensor, torch.Tensor]:
+    """The teacher's maps (N, S, S) of the split's positives, refined by PAR as a student with that
+    ``par_colour_scale`` and ``par_resolution`` would (``refine=False``: the CAM as it is), and their true liquid
+    masks (N, S, S) bool."""
     cfg = teacher.method.cfg
     ds = LiquidSegmentationDataset(dataset, split, roi=cfg.roi_spec, roi_size=cfg.image_size)
     positives = [i for i, r in enumerate(ds.records) if r.get("label") == 1][:limit]
     if not positives:
         raise ValueError(f"split {split!r} of {str(dataset)!r} has no positive frames")
-    par, maps, masks = PixelAdaptiveRefinement(), [], []
+    par, maps, masks = PixelAdaptiveRefinement(w_rgb=par_colour_scale), [], []
     key = "crop_mask" if cfg.roi else "mask"
     for start in range(0, len(positives), batch):
         items = [ds[i] for i in positives[start:start + batch]]
         images = torch.stack([it["image"] for it in items])
         labels = torch.ones(len(items), 1)
         cam = teacher.cam(images, labels)
-        maps.append(refine_cam(par, images, cam, labels.reshape(-1) > 0.5) if refine else cam)
+        maps.append(refine_cam(par, images, cam, labels.reshape(-1) > 0.5, par_resolution) if refine else cam)
         masks.append(torch.stack([it[key] for it in items]) == 1)
     return torch.cat(maps), torch.cat(masks)
 
@@ -92,6 +95,10 @@ def main(argv: list[str] | None = None) -> dict:
                         help="where to measure (default validation: the split choices are made on)")
     parser.add_argument("--band", nargs=2, type=float, action="append", default=[], metavar=("LOW", "HIGH"),
                         help="a (pseudo_low, pseudo_high) band to report (repeatable)")
+    parser.add_argument("--par-colour-scale", type=float, default=0.3,
+                        help="PAR's colour scale, as config par_colour_scale (default 0.3: AFA's)")
+    parser.add_argument("--par-resolution", type=float, default=0.5, choices=(0.5, 1.0),
+                        help="PAR's resolution, as config par_resolution (default 0.5: AFA's)")
     parser.add_argument("--limit", type=int, default=None, help="positive frames (default: all)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default: 1)")
     parser.add_argument("--json", type=Path, default=None, help="write the results as JSON here")
@@ -102,7 +109,10 @@ def main(argv: list[str] | None = None) -> dict:
     if args.json:
         check_writable(args.json, "--json")
     torch.set_num_threads(args.threads)
-    refined, truth = positive_maps(load_cam_model(args.teacher), args.dataset, args.split, args.limit)
+    if not args.par_colour_scale > 0:
+        parser.error(f"--par-colour-scale must be > 0, got {args.par_colour_scale}")
+    refined, truth = positive_maps(load_cam_model(args.teacher), args.dataset, args.split, args.limit,
+                                   par_colour_scale=args.par_colour_scale, par_resolution=args.par_resolution)
     single = [band_report(refined, truth, t, t) for t in THRESHOLDS]
     bands = [band_report(refined, truth, low, high) for low, high in args.band]
     print(f"{args.teacher} on {args.split}: {len(truth)} positive frames, {int(truth.sum())} true liquid pixels")
@@ -111,6 +121,7 @@ def main(argv: list[str] | None = None) -> dict:
         print(f"{r['low']:5.2f} {r['high']:5.2f} | {r['liquid_recall']:7.1f} {r['liquid_ignored']:7.1f} "
               f"{r['liquid_as_background']:7.1f} | {r['precision']:9.1f} {r['liquid_iou']:6.1f}")
     results = {"teacher": str(args.teacher), "dataset": str(args.dataset), "split": args.split,
+               "par_colour_scale": args.par_colour_scale, "par_resolution": args.par_resolution,
                "positives": len(truth), "thresholds": single, "bands": bands}
     if args.json:
         write_text_atomic(args.json, json.dumps(results, indent=2))

@@ -105,11 +105,14 @@ class PixelAdaptiveRefinement(nn.Module):
         return maps
 
 
-def refine_cam(par: PixelAdaptiveRefinement, images: Tensor, cam: Tensor, positive: Tensor) -> Tensor:
-    """PAR of (B, h, w) maps at half the input resolution (as AFA runs it), back at the input size (B, H, W),
-    min-max normalised and gated by ``positive``: the map that :func:`pseudo_labels` thresholds."""
+def refine_cam(par: PixelAdaptiveRefinement, images: Tensor, cam: Tensor, positive: Tensor,
+               resolution: float = 0.5) -> Tensor:
+    """PAR of (B, h, w) maps at ``resolution`` of the input's (AFA runs it at half; at full resolution a stream a few
+    pixels wide keeps its edges, for about 5x the cost), back at the input size (B, H, W), min-max normalised and
+    gated by ``positive``: the map that :func:`pseudo_labels` thresholds."""
     size = images.shape[-2:]
-    small = F.interpolate(images, scale_factor=0.5, mode="bilinear", align_corners=False)
+    small = images if resolution == 1.0 else F.interpolate(images, scale_factor=resolution, mode="bilinear",
+                                                            align_corners=False)
     refined = F.interpolate(par(small, cam[:, None]), size=size, mode="bilinear", align_corners=False)
     return gate_cam(normalise_cam(refined[:, 0]), positive)
 

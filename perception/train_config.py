@@ -71,6 +71,10 @@ class TrainConfig:
     teacher_checkpoint: str | None = None  # the stage-1 model.pt (its config beside it names the CAM method)
     pseudo_low: float = 0.35  # refined CAM < low: background; >= high: liquid; between: ignored
     pseudo_high: float = 0.55
+    # PAR (perception/afa.py) of the teacher's map before thresholding: its colour scale (smaller: colour edges
+    # stop the diffusion sooner; AFA's 0.3) and the resolution it runs at, as a fraction of the input (AFA's 0.5)
+    par_colour_scale: float = 0.3
+    par_resolution: float = 0.5
     student_init: str = "teacher"  # "teacher": the student's encoder and classifier start as the teacher's
     decoder_stride: int = 4  # dense head's output stride: 4 (SegFormer head) or 2 (plus an image skip, thin streams)
     # the weights evaluated and saved: an exponential moving average of the trained ones when > 0 (0: off)
@@ -132,6 +136,11 @@ class TrainConfig:
         if self.colour_augment and self.paired_batches and not self.shared_pair_augment:
             raise ValueError(f"config colour_augment {self.colour_augment!r} draws once per pair: set "
                              "shared_pair_augment true (or paired_batches false)")
+        if not (isinstance(self.par_colour_scale, (int, float)) and np.isfinite(self.par_colour_scale)
+                and self.par_colour_scale > 0):
+            raise ValueError(f"config par_colour_scale must be a finite number > 0, got {self.par_colour_scale!r}")
+        if self.par_resolution not in (0.5, 1.0):
+            raise ValueError(f"config par_resolution must be 0.5 or 1.0 (of the input), got {self.par_resolution!r}")
         if not 0.0 <= self.pseudo_low <= self.pseudo_high <= 1.0:
             raise ValueError(f"config needs 0 <= pseudo_low <= pseudo_high <= 1, got pseudo_low "
                              f"{self.pseudo_low!r} and pseudo_high {self.pseudo_high!r}")

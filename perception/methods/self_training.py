@@ -5,7 +5,9 @@ on the very augmented images the student sees:
 
 1. the teacher's CAM of each image itself, gated by its image-level label (:class:`~perception.methods.teacher.Teacher`,
    eval mode, no gradient) — a negative image is all background;
-2. PAR refinement at half resolution (:func:`perception.afa.refine_cam`), which snaps the map to colour edges;
+2. PAR refinement (:func:`perception.afa.refine_cam`), which snaps the map to colour edges: at ``par_resolution``
+   with colour scale ``par_colour_scale`` (AFA's 0.5 and 0.3 by default; the CNN recipe's 0.15 stops the diffusion
+   at a stream's edge, where 0.3 spreads a thin stream into the background around it);
 3. pseudo labels with an ignore band (:func:`perception.afa.pseudo_labels`, ``pseudo_low``/``pseudo_high``);
 4. the student, a :class:`~perception.models.decoder.DenseLiquidNet` on the same backbone (``decoder_stride`` 2 adds an
    image skip for thin streams), trained with BCE + soft Dice on the confident pixels and BCE on the labels (its
@@ -49,7 +51,8 @@ class SelfTraining(DenseMethod):
         if cfg.teacher_checkpoint is None:
             raise ValueError(f"method {cfg.method!r} is stage 2: set config teacher_checkpoint to the model.pt of a "
                              f"trained {self.teacher_class.__name__} run")
-        self.par = PixelAdaptiveRefinement()  # no parameters: part of the method, not of the saved model
+        # no parameters: part of the method, not of the saved model
+        self.par = PixelAdaptiveRefinement(w_rgb=cfg.par_colour_scale)
         self.teacher: Teacher | None = None  # loaded by prepare(): inference never needs it
 
     def prepare(self, model: nn.Module) -> None:
@@ -70,7 +73,7 @@ class SelfTraining(DenseMethod):
             raise RuntimeError(f"method {self.cfg.method!r} has no teacher yet: call prepare(model) first "
                                "(the training loop does)")
         cam = self.teacher.cam(images, labels)
-        refined = refine_cam(self.par, images, cam, labels.reshape(-1) > 0.5)
+        refined = refine_cam(self.par, images, cam, labels.reshape(-1) > 0.5, self.cfg.par_resolution)
         return pseudo_labels(refined, labels, self.cfg.pseudo_low, self.cfg.pseudo_high)
 
     def losses(self, model: nn.Module, batch: dict, step: int) -> tuple[Tensor, Tensor, dict[str, Tensor]]:

@@ -32,3 +32,14 @@ def test_the_script_measures_a_shipped_cam_model_on_validation(small_dataset, tm
     assert "true liquid pixels" in capsys.readouterr().out
     with pytest.raises(ValueError, match="is a 'supervised' model"):
         main(["--teacher", str(shipped_checkpoint("supervised")), "--dataset", str(small_dataset)])
+
+
+def test_the_script_refines_as_the_student_config_would(small_dataset):
+    args = ["--teacher", str(shipped_checkpoint("cam")), "--dataset", str(small_dataset), "--band", "0.15", "0.45"]
+    default = main(args)
+    tight = main(args + ["--par-colour-scale", "0.15", "--par-resolution", "1.0"])
+    assert (tight["par_colour_scale"], tight["par_resolution"]) == (0.15, 1.0)
+    assert (default["par_colour_scale"], default["par_resolution"]) == (0.3, 0.5)
+    assert tight["bands"] != default["bands"]
+    with pytest.raises(SystemExit):
+        main(args + ["--par-colour-scale", "0"])

@@ -11,6 +11,7 @@ from perception.afa import (
     masked_bce,
     pseudo_labels,
     random_walk,
+    refine_cam,
 )
 from perception.dataset_format import IGNORE_INDEX
 from perception.flow import FlowSegmenter, dense_flow
@@ -38,6 +39,31 @@ def test_par_without_an_edge_only_smooths():
     spike[..., 8, 8] = 1.0
     out = PixelAdaptiveRefinement(num_iter=3)(img, spike)
     assert out[0, 0, 8, 8] < 1.0 and out[0, 0, 8, 9] > 0.0
+
+
+def _thin_stream_and_a_blurry_cam() -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """A 2-px bright stripe on a dark 64² image, and a CAM that is a Gaussian 8 px wide around it."""
+    img = torch.zeros(1, 3, 64, 64)
+    img[..., 31:33] = 1.0
+    img += 0.01 * torch.randn(img.shape, generator=torch.Generator().manual_seed(0))
+    x = torch.arange(64.0)
+    cam = torch.exp(-((x - 31.5) / 8.0) ** 2).view(1, 1, 64).expand(1, 64, 64).clone()
+    stripe = torch.zeros(1, 64, 64, dtype=torch.bool)
+    stripe[..., 31:33] = True
+    return img, cam, stripe
+
+
+def test_full_resolution_par_keeps_a_thin_stream_thin():
+    img, cam, stripe = _thin_stream_and_a_blurry_cam()
+    positive = torch.tensor([True])
+
+    def off_stream_above_half(resolution: float) -> int:
+        refined = refine_cam(PixelAdaptiveRefinement(), img, cam, positive, resolution)
+        assert refined.shape == cam.shape and float(refined[stripe].min()) > 0.5  # the stream stays liquid
+        return int(((refined >= 0.5) & ~stripe).sum())
+
+    half, full = off_stream_above_half(0.5), off_stream_above_half(1.0)
+    assert full < half / 4, (half, full)  # at half resolution the 2-px stripe is one blurred pixel
 
 
 def test_pseudo_labels_have_an_ignore_band_and_negatives_are_background():

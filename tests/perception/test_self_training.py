@@ -112,6 +112,27 @@ def test_pseudo_labels_come_from_each_image_alone(small_dataset, teachers):
     assert set(together[0].unique().tolist()) <= {0, 1, 255}
 
 
+def test_the_refinement_the_student_learns_from_follows_its_config(small_dataset, teachers):
+    """par_colour_scale and par_resolution reach the pseudo labels: they are the hand-made PAR of the teacher's CAM."""
+    from perception.afa import PixelAdaptiveRefinement, pseudo_labels, refine_cam
+    from perception.data import LiquidClassificationDataset
+    from perception.roi import RoiSpec
+
+    ds = LiquidClassificationDataset(small_dataset, "train", augment=False, roi=RoiSpec(), roi_size=48)
+    pos = [i for i, r in enumerate(ds.records) if r["label"] == 1][:2]
+    images, labels = torch.stack([ds[i]["image"] for i in pos]), torch.ones(len(pos))
+    targets = {}
+    for scale, resolution in ((0.3, 0.5), (0.15, 1.0)):
+        method = make_method(_student(teachers["cam_cnn"], method="cam_st", pseudo_low=0.15, pseudo_high=0.45,
+                                      par_colour_scale=scale, par_resolution=resolution, **CNN))
+        method.prepare(method.build_model())
+        cam = method.teacher.cam(images, labels)
+        by_hand = refine_cam(PixelAdaptiveRefinement(w_rgb=scale), images, cam, labels > 0.5, resolution)
+        targets[scale] = method.targets(images, labels)
+        assert torch.equal(targets[scale], pseudo_labels(by_hand, labels, 0.15, 0.45))
+    assert not torch.equal(targets[0.3], targets[0.15])
+
+
 def test_bad_teachers_are_named(small_dataset, teachers, tmp_path):
     cnn_cam = teachers["cam_cnn"]
     with pytest.raises(ValueError, match="stage 2.*teacher_checkpoint"):
@@ -138,7 +159,8 @@ def test_bad_teachers_are_named(small_dataset, teachers, tmp_path):
     with pytest.raises(ValueError, match="teacher_checkpoint.*config.*not found"):
         train(_student(lone / "teacher.pt", method="cam_st", **CNN), small_dataset, tmp_path / "bad",
               progress=False, overwrite=True)
-    for key, value in (("pseudo_low", 0.8), ("student_init", "imagenet"), ("decoder_stride", 8)):
+    for key, value in (("pseudo_low", 0.8), ("student_init", "imagenet"), ("decoder_stride", 8),
+                       ("par_colour_scale", 0.0), ("par_colour_scale", float("nan")), ("par_resolution", 0.25)):
         with pytest.raises(ValueError, match=f"{key}.*{value!r}"):
             dataclasses.replace(_student(cnn_cam, method="cam_st", **CNN), **{key: value})
 
