@@ -15,6 +15,9 @@ Models trained on the pose-guided ROI (``"roi": true`` in their config, see
 ``predict_with_poses(rgb, K, T_world_cam, source, target)``, which the env calls
 with its estimated poses. Their maps come back in full-frame coordinates.
 
+Once loaded, eval-mode BatchNorms are folded into their convolutions and the weights made channels-last
+(``optimise``, :mod:`perception.models.inference`: the same function, a faster step).
+
 The model is built and loaded on one thread and predicts behind a fork guard (:mod:`perception.torch_threads`),
 so an env holding one can be built in a parent that then forks (``AsyncVectorEnv``, a fork pool) without hanging
 the children.
@@ -30,6 +33,7 @@ import torch
 from perception.checkpoint_config import read_checkpoint_config
 from perception.data import normalise
 from perception.methods.loader import make_method
+from perception.models.inference import optimise_for_inference
 from perception.models.mit import load_checkpoint
 from perception.result import SegmentationResult
 from perception.roi import Box, crop_roi, liquid_roi, paste_roi
@@ -40,7 +44,8 @@ class LearnedSegmenter:
     """A trained model of any learned method used as a liquid segmenter (its score map thresholded at ``sigma``)."""
 
     def __init__(
-        self, checkpoint: str | Path, sigma: float = 0.5, flip: bool = True, threads: int | None = None
+        self, checkpoint: str | Path, sigma: float = 0.5, flip: bool = True, threads: int | None = None,
+        optimise: bool = True,
     ):
         path = Path(checkpoint)
         if not path.is_file():
@@ -52,9 +57,11 @@ class LearnedSegmenter:
         with single_threaded():  # building must not start the thread pool a forked child would inherit dead
             self.model = self.method.build_model()
             load_checkpoint(self.model, path)
+            self.model.eval()
+            if optimise:  # the same function, a faster step (perception.models.inference)
+                optimise_for_inference(self.model)
         self.roi = cfg.roi_spec
         self.input_size = cfg.image_size
-        self.model.eval()
         self.sigma, self.flip = sigma, flip
         if threads is not None:
             torch.set_num_threads(threads)

@@ -1,0 +1,53 @@
+"""The inference rewrites (BatchNorm folded, channels-last weights): the same function, and only in eval mode."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from perception.models.decoder import DenseLiquidNet
+from perception.models.inference import fold_batchnorm
+from perception.roi import Box
+from perception.segmenter import LearnedSegmenter
+
+CHECKPOINTS = Path(__file__).resolve().parents[2] / "perception" / "checkpoints"
+
+
+def _cnn_net() -> DenseLiquidNet:
+    torch.manual_seed(0)
+    net = DenseLiquidNet("cnn_s4", third_stride=1, pooling="topk", decoder_stride=2)
+    for m in net.modules():  # BatchNorms that are not the identity, as after training
+        if isinstance(m, nn.BatchNorm2d):
+            m.running_mean.uniform_(-0.5, 0.5)
+            m.running_var.uniform_(0.5, 2.0)
+            m.weight.data.uniform_(0.5, 1.5)
+            m.bias.data.uniform_(-0.2, 0.2)
+    return net.eval()
+
+
+def test_folding_keeps_the_dense_models_output_and_removes_every_batchnorm():
+    net, x = _cnn_net(), torch.randn(2, 3, 64, 64)
+    with torch.no_grad():
+        before = net.forward_dense(x, with_affinity=False)
+        n = fold_batchnorm(net)
+        after = net.forward_dense(x, with_affinity=False)
+    assert n > 0 and not any(isinstance(m, nn.BatchNorm2d) for m in net.modules())
+    assert torch.allclose(before.seg, after.seg, atol=1e-4) and torch.allclose(before.logits, after.logits, atol=1e-4)
+
+
+def test_folding_a_training_model_is_refused():
+    with pytest.raises(ValueError, match="eval mode"):
+        fold_batchnorm(_cnn_net().train())
+
+
+@pytest.mark.parametrize("name", ["pourit_st_cnn", "supervised_cnn", "pourit_b0"])
+def test_the_segmenter_optimises_the_shipped_checkpoints_without_changing_their_maps(name):
+    rgb = np.random.default_rng(0).integers(0, 256, (256, 256, 3), dtype=np.uint8)
+    box = Box(40, 40, 140)
+    folded = LearnedSegmenter(CHECKPOINTS / f"{name}.pt").predict(rgb, box=box)
+    plain = LearnedSegmenter(CHECKPOINTS / f"{name}.pt", optimise=False).predict(rgb, box=box)
+    assert np.abs(folded.cam - plain.cam).max() < 1e-4 and abs(folded.score - plain.score) < 1e-5
