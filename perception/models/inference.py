@@ -2,7 +2,7 @@
 
 The perception step runs the model once per control step (one frame and its flip), so
 its speed decides the closed loop's. Two rewrites change no output beyond float
-rounding. Side by side in one process (30 test_seen frames, 2 threads, the reference
+rounding. Side by side in one process (a probe over 30 test_seen frames, 2 threads, the reference
 machine), the shipped stage-2 CNN's step went 20.9 ms → 19.4 (folded) → 13.8 (and channels-last).
 
 * :func:`fold_batchnorm` — BatchNorm into the convolution before it (below).
