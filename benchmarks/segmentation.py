@@ -9,7 +9,10 @@ liquid IoU, one confusion matrix per split over all its pixels). Every method is
 a segmenter with ``predict(rgb) -> result with .cam`` (the score map), run on the
 un-augmented test images. The timing column is the perception step — one 256²
 RGB frame in, mask out, batch 1 — median over frames, next to the paper's 15 Hz
-on an RTX 2070.
+on an RTX 2070; and the median over the frames whose ground truth holds liquid,
+since a dense model whose classifier says "no liquid" skips its decoder
+(:meth:`perception.models.decoder.DenseLiquidNet.score_map`): a pour's stream
+frames are the slow ones, and the rate a controller can count on is theirs.
 """
 
 from __future__ import annotations
@@ -63,9 +66,11 @@ def run_segmenter(segmenter, rgb: np.ndarray, record: dict, prev: np.ndarray | N
     return segmenter.predict(rgb)
 
 
-def evaluate_split(segmenter, root: Path, split: str, limit: int | None) -> tuple[ConfusionMeter, list[float]]:
+def evaluate_split(segmenter, root: Path, split: str, limit: int | None
+                   ) -> tuple[ConfusionMeter, list[float], list[bool]]:
+    """The split's confusion matrix, each frame's perception time, and whether its ground truth holds liquid."""
     ds = LiquidSegmentationDataset(root, split)
-    meter, times = ConfusionMeter(), []
+    meter, times, wet = ConfusionMeter(), [], []
     n = len(ds) if limit is None else min(limit, len(ds))
     for i in range(n):
         rec = ds.records[i]
@@ -75,8 +80,9 @@ def evaluate_split(segmenter, root: Path, split: str, limit: int | None) -> tupl
         t0 = time.perf_counter()
         res = run_segmenter(segmenter, rgb, rec, prev)
         times.append(time.perf_counter() - t0)
+        wet.append(bool((mask == 1).any()))
         meter.update(res.cam, mask == 1)
-    return meter, times
+    return meter, times, wet
 
 
 def _methods_epilog() -> str:
@@ -123,26 +129,32 @@ def main(argv: list[str] | None = None) -> dict:
                      "splits": splits, "rows": {}}
     for name in args.methods:
         seg = make_segmenter(name, checkpoints)
-        row, all_times = {}, []
+        row, all_times, all_wet = {}, [], []
         for split in splits:
-            meter, times = evaluate_split(seg, args.dataset, split, args.limit)
+            meter, times, wet = evaluate_split(seg, args.dataset, split, args.limit)
             row[split] = meter.report()
             all_times += times[1:]  # the first call includes one-off start-up
+            all_wet += wet[1:]
         row["perception_ms"] = 1000 * float(np.median(all_times))
         row["perception_hz"] = 1.0 / float(np.median(all_times))
+        wet_times = [t for t, w in zip(all_times, all_wet) if w]
+        row["perception_ms_liquid"] = 1000 * float(np.median(wet_times)) if wet_times else None
+        row["frames_timed"], row["liquid_frames_timed"] = len(all_times), len(wet_times)
         results["rows"][name] = row
     lines = [
         f"Liquid segmentation mIoU (%) on {args.dataset} — {platform.machine()}, {args.threads} threads",
         "",
         f"| method | {' | '.join(splits)} | liquid IoU σ=0.5 ({' / '.join(s.removeprefix('test_') for s in splits)}) "
-        "| perception step (ms, Hz) |",
-        "|---|" + "---:|" * (len(splits) + 2),
+        "| perception step (ms, Hz) | on frames with liquid |",
+        "|---|" + "---:|" * (len(splits) + 3),
     ]
     for name, row in results["rows"].items():
         liq = " / ".join(f"{row[sp]['sigma_0.5']['liquid_iou']:.1f}" for sp in splits)
         cells = " | ".join(f"{row[sp]['mIoU']:.1f}" for sp in splits)
         speed = f"{row['perception_ms']:.0f} ms ({row['perception_hz']:.1f} Hz)"
-        lines.append(f"| {LABELS.get(name, name)} | {cells} | {liq} | {speed} |")
+        wet_ms = row["perception_ms_liquid"]
+        wet_speed = f"{wet_ms:.0f} ms ({1000 / wet_ms:.1f} Hz)" if wet_ms else "no liquid frame timed"
+        lines.append(f"| {LABELS.get(name, name)} | {cells} | {liq} | {speed} | {wet_speed} |")
     md = "\n".join(lines)
     print(md)
     if args.json:

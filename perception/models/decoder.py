@@ -113,21 +113,44 @@ class DenseLiquidNet(PourItClassifier):
     def score_map(self, images: Tensor, flip: bool = True) -> tuple[Tensor, Tensor]:
         """Liquid probability map (B, H, W) from the decoder, flip-averaged, zero where the classifier says
         "no liquid" (half the frames of a pour have none: an ungated head would paint its noise on them);
-        and the classifier's liquid probability (B,)."""
-        prob, cls = self.liquid_probability(images, flip)
-        return prob * (cls > 0.5).to(prob.dtype)[:, None, None], cls
+        and the classifier's liquid probability (B,).
+
+        The classifier reads the encoder alone, so the gate is known before the decoder runs: a frame it turns
+        off is not decoded at all (the decoder is about half the step), and its map is the zero it would have
+        been multiplied to. Each frame is decoded on its own features (BatchNorm is per-sample in eval mode), so
+        the result is :meth:`liquid_probability` times the gate, to float rounding."""
+        n = images.shape[0]
+        x, feats, cls = self._encode(images, flip)
+        on = (cls > 0.5).nonzero()[:, 0]
+        prob = images.new_zeros((n, *images.shape[-2:]))
+        if len(on):
+            rows = torch.cat([on, on + n]) if flip else on
+            prob[on] = self._decode([f[rows] for f in feats], x[rows], images.shape[-2:], flip)
+        return prob, cls
 
     def liquid_probability(self, images: Tensor, flip: bool = True) -> tuple[Tensor, Tensor]:
         """The decoder's liquid probability (B, H, W), flip-averaged and not gated, and the classifier's (B,): what
         :meth:`score_map` gates, and what a next self-training round gates by the image-level label instead."""
-        n, size = images.shape[0], images.shape[-2:]
+        x, feats, cls = self._encode(images, flip)
+        return self._decode(feats, x, images.shape[-2:], flip), cls
+
+    def _encode(self, images: Tensor, flip: bool) -> tuple[Tensor, list[Tensor], Tensor]:
+        """The batch the encoder saw (the flips stacked after the frames), its feature maps, and the classifier's
+        liquid probability per frame (flip-averaged)."""
+        n = images.shape[0]
         x = torch.cat([images, images.flip(-1)]) if flip else images
-        out = self.forward_dense(x, with_affinity=False)
-        prob = torch.sigmoid(F.interpolate(out.seg[:, None], size=size, mode="bilinear", align_corners=False)[:, 0])
-        cls = torch.sigmoid(out.logits.reshape(-1))
+        feats = self.encoder.forward_features(x)
+        cls = torch.sigmoid(pooled_logits(self.classifier, feats[-1], self.pooling, self.topk_fraction).reshape(-1))
+        return x, feats, (cls[:n] + cls[n:]) / 2 if flip else cls
+
+    def _decode(self, feats: list[Tensor], x: Tensor, size: torch.Size, flip: bool) -> Tensor:
+        """The decoder's probability at ``size`` for frames stacked as :meth:`_encode` stacks them."""
+        seg = self.decoder(feats, x)
+        prob = torch.sigmoid(F.interpolate(seg[:, None], size=size, mode="bilinear", align_corners=False)[:, 0])
         if flip:
-            prob, cls = (prob[:n] + prob[n:].flip(-1)) / 2, (cls[:n] + cls[n:]) / 2
-        return prob, cls
+            n = prob.shape[0] // 2
+            prob = (prob[:n] + prob[n:].flip(-1)) / 2
+        return prob
 
     def param_groups(self, lr_backbone: float, lr_head: float, weight_decay: float = 0.01) -> list[dict]:
         heads = list(self.classifier.parameters()) + list(self.decoder.parameters())

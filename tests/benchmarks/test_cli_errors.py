@@ -10,11 +10,13 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import policies.evaluate
 from benchmarks import demo, segmentation
 from benchmarks.cli import main
+from perception.data import LiquidSegmentationDataset
 from perception.dataset_format import IN_PROGRESS
 from perception.registry import PERCEPTIONS
 
@@ -150,6 +152,13 @@ def test_segmentation_scores_one_split_and_lists_the_methods(small_dataset, caps
                              "--limit", "2"])
     assert res["splits"] == ["test_unseen"] and set(res["rows"]["flow"]) >= {"test_unseen"}
     assert "test_seen" not in res["rows"]["flow"] and "| test_unseen |" in capsys.readouterr().out
+    ds = LiquidSegmentationDataset(small_dataset, "test_unseen")
+    wet = sum(bool((np.asarray(ds[i]["mask"]) == 1).any()) for i in range(1, 4))  # frame 0 is not timed
+    row = segmentation.main(["--dataset", str(small_dataset), "--split", "test_unseen", "--methods", "flow",
+                             "--limit", "4"])["rows"]["flow"]
+    assert row["frames_timed"] == 3 and row["liquid_frames_timed"] == wet
+    assert (row["perception_ms_liquid"] is None) == (wet == 0)
+    capsys.readouterr()
     with pytest.raises(SystemExit):
         segmentation.main(["--help"])
     help_text = capsys.readouterr().out

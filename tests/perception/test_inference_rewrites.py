@@ -48,3 +48,19 @@ def test_the_segmenter_optimises_the_shipped_checkpoints_without_changing_their_
     folded = LearnedSegmenter(SHIPPED[name]).predict(rgb, box=box)
     plain = LearnedSegmenter(SHIPPED[name], optimise=False).predict(rgb, box=box)
     assert np.abs(folded.cam - plain.cam).max() < 1e-4 and abs(folded.score - plain.score) < 1e-5
+
+
+def test_the_gated_score_map_skips_no_frame_it_keeps_and_keeps_none_it_gates_off():
+    """score_map decodes only the frames the classifier turns on; the maps must be liquid_probability × gate."""
+    net, x = _cnn_net(), torch.randn(6, 3, 64, 64)
+    with torch.no_grad():
+        ungated, cls = net.liquid_probability(x)
+        logit = torch.logit(cls)  # shift the classifier so that the batch straddles its 0.5 gate
+        net.classifier.bias = nn.Parameter(-logit.median().reshape(1))
+        ungated, cls = net.liquid_probability(x)
+        gated, gated_cls = net.score_map(x)
+    on = cls > 0.5
+    assert 0 < int(on.sum()) < len(on), "the test needs a batch with frames on both sides of the gate"
+    assert torch.equal(cls, gated_cls)
+    assert torch.allclose(gated, ungated * on[:, None, None], atol=1e-6)
+    assert (gated[~on] == 0).all() and (gated[on] > 0).all()
