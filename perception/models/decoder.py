@@ -122,6 +122,8 @@ class DenseLiquidNet(PourItClassifier):
         n = images.shape[0]
         x, feats, cls = self._encode(images, flip)
         on = (cls > 0.5).nonzero()[:, 0]
+        if len(on) == n:  # every frame on (a stream in view, batch 1): no gather, the maps keep their layout
+            return self._decode(feats, x, images.shape[-2:], flip), cls
         prob = images.new_zeros((n, *images.shape[-2:]))
         if len(on):
             rows = torch.cat([on, on + n]) if flip else on
