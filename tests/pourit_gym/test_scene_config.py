@@ -103,3 +103,20 @@ def test_the_validation_scene_shares_nothing_with_the_test_splits():
         val_textures = {t for b in val.backgrounds for t in (b.table_texture, b.wall_texture) if t}
         assert val_textures and not val_textures & test_textures
         assert val.camera != test.camera
+
+
+def test_the_novel_probe_scene_is_new_to_every_split():
+    """The probe the README scores the shipped models on (nothing is chosen on it) must stay outside every split:
+    no liquid (by name or colour), container or background of seen / unseen / validation, and its own camera."""
+    from pathlib import Path
+
+    import pourit_gym
+    from pourit_gym.scene_config import resolve_scene
+
+    probe = load_scene_file(Path(pourit_gym.__file__).parent / "assets" / "scenes" / "novel_probe.json")
+    for other in (PRESETS["seen"], PRESETS["unseen"], resolve_scene("validation")):
+        for attr in ("liquids", "sources", "targets", "backgrounds"):
+            assert not {x.name for x in getattr(probe, attr)} & {x.name for x in getattr(other, attr)}, attr
+        assert not {x.color for x in probe.liquids} & {x.color for x in other.liquids}
+        assert not set(probe.backgrounds) & set(other.backgrounds)
+        assert probe.camera != other.camera
