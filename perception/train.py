@@ -48,6 +48,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Subset
 
+from perception.batch_prefetch import PrefetchedEpoch
 from perception.checkpoint_selection import CheckpointSelector, evaluation_split
 from perception.colour import ColourJitter
 from perception.data import Augment, DrawRequest, LiquidClassificationDataset, LiquidSegmentationDataset
@@ -308,8 +309,9 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, progress: bool = 
 
         bar = tqdm(total=end - start, initial=step - start, desc=f"train {cfg.method}", unit="it",
                    dynamic_ncols=True)
-    gens = {"sampler": gen, "augment": train_gen,
-            **{f"method.{k}": g for k, g in vars(method).items() if isinstance(g, torch.Generator)}}
+    loader_gens = {"sampler": gen, "augment": train_gen}  # drawn from by the batch-drawing thread only
+    gens = {**loader_gens, **{f"method.{k}": g for k, g in vars(method).items() if isinstance(g, torch.Generator)}}
+    loader_rng: dict = {}  # the loader generators' states right after the batch being trained on was drawn
     resumed = None  # the interrupted epoch's iterator, at the saved batch
     if saved is not None:
         restore_rng(saved["epoch_rng"], gens)
@@ -320,11 +322,23 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, progress: bool = 
     last_saved = saved["step"] if saved is not None else None
     t0 = time.perf_counter() - (saved["elapsed_s"] if saved is not None else 0.0)
 
+    def current_rng() -> dict:
+        """Every stream as the one-thread loop would have left it after this batch: the loader's generators have
+        moved on to the next batch on the drawing thread, so theirs are the states recorded with this batch."""
+        rng = capture_rng({k: g for k, g in gens.items() if k not in loader_gens})
+        rng["generators"] = {**rng["generators"], **loader_rng}
+        return rng
+
+    def prepare(batch: dict) -> dict:
+        """On the batch-drawing thread: the batch on the device, with the method's per-batch targets."""
+        batch = {k: v.to(device) if torch.is_tensor(v) else v for k, v in batch.items()}
+        return {**batch, **method.batch_targets(batch)}
+
     def save_state() -> None:
         atomic_save({"kind": "pourit-train-resume/1", "config": dataclasses.asdict(cfg), "run": run,
                      "step": step, "start": start, "warm_start": warm_start,
                      "model": model.state_dict(), "optim": optim.state_dict(), "log": records,
-                     "rng": capture_rng(gens), "epoch_rng": epoch_rng, "epoch_pos": epoch_pos,
+                     "rng": current_rng(), "epoch_rng": epoch_rng, "epoch_pos": epoch_pos,
                      "selection": selector.state(), "elapsed_s": time.perf_counter() - t0,
                      **({"ema": ema.state_dict()} if ema is not None else {})}, out / RESUME_FILE)
 
@@ -336,48 +350,52 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, progress: bool = 
                     it, resumed = resumed, None
                 else:  # the streams the sampler draws this epoch's order from, for a resume within it
                     epoch_rng, epoch_pos, it = capture_rng(gens), 0, iter(loader)
-                for batch in it:
-                    if step >= end:
-                        break
-                    epoch_pos += 1
-                    for g, lr in zip(optim.param_groups, base_lrs):
-                        g["lr"] = lr * learning_rate_factor(step, cfg, warm_start)
-                    batch = {k: v.to(device) if torch.is_tensor(v) else v for k, v in batch.items()}
-                    labels = batch["label"]
-                    loss, logits, parts = method.losses(model, batch, step)
-                    optim.zero_grad(set_to_none=True)
-                    loss.backward()
-                    optim.step()
-                    if ema is not None:
-                        ema.update(model)
-                    acc = float(((logits.detach().reshape(-1) > 0) == (labels > 0.5)).float().mean())
-                    rec = {
-                        "step": step,
-                        "loss": float(loss.detach()),
-                        **{k: float(v.detach()) for k, v in parts.items()},
-                        "acc": acc,
-                        "lr_head": optim.param_groups[1]["lr"],
-                        "elapsed_s": time.perf_counter() - t0,
-                    }
-                    step += 1
-                    if step % cfg.eval_every == 0 or step == end:
-                        rec["val_mIoU"] = evaluate_score_maps(method, scored, val_set)["mIoU"]
-                        rec.update(selector.update(rec["step"], rec["val_mIoU"], scored))
-                        atomic_save({k: v.cpu() for k, v in scored.state_dict().items()}, out / "model.pt")
-                    log.write(json.dumps(rec) + "\n")
-                    log.flush()
-                    records.append(rec)
-                    if bar is not None:
-                        bar.update(1)
-                        shown = {"loss": f"{rec['loss']:.3f}", "acc": f"{acc:.2f}"}
-                        if "val_mIoU" in rec:
-                            shown["val_mIoU"] = f"{rec['val_mIoU']:.1f}"
-                        bar.set_postfix(shown)
-                    if step < end and (step % save_every == 0 or interrupt.requested):
-                        save_state()
-                        last_saved = step
-                    if interrupt.requested and step < end:
-                        raise TrainingInterrupted(_interrupted(out, last_saved, save_every))
+                epoch = PrefetchedEpoch(it, prepare, loader_gens)  # the next batch is drawn beside this step
+                try:
+                    for item in epoch:
+                        if step >= end:
+                            break
+                        epoch_pos += 1
+                        batch, loader_rng = item.batch, item.loader_rng
+                        for g, lr in zip(optim.param_groups, base_lrs):
+                            g["lr"] = lr * learning_rate_factor(step, cfg, warm_start)
+                        labels = batch["label"]
+                        loss, logits, parts = method.losses(model, batch, step)
+                        optim.zero_grad(set_to_none=True)
+                        loss.backward()
+                        optim.step()
+                        if ema is not None:
+                            ema.update(model)
+                        acc = float(((logits.detach().reshape(-1) > 0) == (labels > 0.5)).float().mean())
+                        rec = {
+                            "step": step,
+                            "loss": float(loss.detach()),
+                            **{k: float(v.detach()) for k, v in parts.items()},
+                            "acc": acc,
+                            "lr_head": optim.param_groups[1]["lr"],
+                            "elapsed_s": time.perf_counter() - t0,
+                        }
+                        step += 1
+                        if step % cfg.eval_every == 0 or step == end:
+                            rec["val_mIoU"] = evaluate_score_maps(method, scored, val_set)["mIoU"]
+                            rec.update(selector.update(rec["step"], rec["val_mIoU"], scored))
+                            atomic_save({k: v.cpu() for k, v in scored.state_dict().items()}, out / "model.pt")
+                        log.write(json.dumps(rec) + "\n")
+                        log.flush()
+                        records.append(rec)
+                        if bar is not None:
+                            bar.update(1)
+                            shown = {"loss": f"{rec['loss']:.3f}", "acc": f"{acc:.2f}"}
+                            if "val_mIoU" in rec:
+                                shown["val_mIoU"] = f"{rec['val_mIoU']:.1f}"
+                            bar.set_postfix(shown)
+                        if step < end and (step % save_every == 0 or interrupt.requested):
+                            save_state()
+                            last_saved = step
+                        if interrupt.requested and step < end:
+                            raise TrainingInterrupted(_interrupted(out, last_saved, save_every))
+                finally:
+                    epoch.close()
         except TrainingInterrupted:
             raise
         except KeyboardInterrupt:  # a second Ctrl-C, mid-iteration: the last periodic state is what there is

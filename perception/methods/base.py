@@ -78,6 +78,13 @@ class LearnedMethod:
         the grad mode and the model's train/eval mode."""
         raise NotImplementedError
 
+    def batch_targets(self, batch: dict) -> dict[str, Tensor]:
+        """Per-batch targets that do not depend on the model being trained (a stage-2 teacher's pseudo labels),
+        added to the batch before :meth:`losses` sees it. The training loop computes them on its batch-drawing
+        thread (:mod:`perception.batch_prefetch`), beside the model's step, so they must draw from no random
+        stream. None here."""
+        return {}
+
     def to(self, device: torch.device | str) -> LearnedMethod:
         """Move the method's own modules (none here) to ``device``; returns self."""
         return self

@@ -76,9 +76,14 @@ class SelfTraining(DenseMethod):
         refined = refine_cam(self.par, images, cam, labels.reshape(-1) > 0.5, self.cfg.par_resolution)
         return pseudo_labels(refined, labels, self.cfg.pseudo_low, self.cfg.pseudo_high)
 
+    def batch_targets(self, batch: dict) -> dict[str, Tensor]:
+        """The pseudo labels, made while the student trains on the previous batch (the teacher and PAR are
+        deterministic and frozen)."""
+        return {"pseudo_target": self.targets(batch["image"], batch["label"])}
+
     def losses(self, model: nn.Module, batch: dict, step: int) -> tuple[Tensor, Tensor, dict[str, Tensor]]:
         images, labels = batch["image"], batch["label"]
-        target = self.targets(images, labels)
+        target = batch["pseudo_target"] if "pseudo_target" in batch else self.targets(images, labels)
         out = model.forward_dense(images, with_affinity=False)
         l_cls = classification_loss(out.logits, labels)
         seg = F.interpolate(out.seg[:, None], size=images.shape[-2:], mode="bilinear", align_corners=False)[:, 0]

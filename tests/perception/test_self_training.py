@@ -170,3 +170,18 @@ def test_a_missing_shipped_stage_2_checkpoint_is_a_clear_error(monkeypatch, tmp_
     monkeypatch.setitem(registry.SHIPPED, "pourit_st", tmp_path / "pourit_st_b0.pt")
     with pytest.raises(ValueError, match=r"pourit_st_b0\.pt.*pourit train --method pourit_st"):
         make_perception("pourit_st")
+
+
+def test_targets_made_on_the_drawing_thread_give_the_same_losses(teachers):
+    """The loop adds batch_targets() to a batch on its batch-drawing thread; losses() must then be what it computes
+    from the bare batch (torch's global stream reset before each, as the student's dropout draws from it)."""
+    method = make_method(_student(teachers["cam_cnn"], method="cam_st", **CNN))
+    model = method.build_model()
+    method.prepare(model)
+    batch = {"image": torch.randn(4, 3, 48, 48), "label": torch.tensor([1.0, 0.0, 1.0, 0.0])}
+    torch.manual_seed(0)
+    bare = method.losses(model, batch, 0)
+    torch.manual_seed(0)
+    prepared = method.losses(model, {**batch, **method.batch_targets(batch)}, 0)
+    assert torch.equal(bare[0], prepared[0]) and torch.equal(bare[1], prepared[1])
+    assert all(torch.equal(bare[2][k], prepared[2][k]) for k in bare[2])
