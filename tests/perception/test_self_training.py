@@ -185,3 +185,34 @@ def test_targets_made_on_the_drawing_thread_give_the_same_losses(teachers):
     prepared = method.losses(model, {**batch, **method.batch_targets(batch)}, 0)
     assert torch.equal(bare[0], prepared[0]) and torch.equal(bare[1], prepared[1])
     assert all(torch.equal(bare[2][k], prepared[2][k]) for k in bare[2])
+
+
+class _OneThreadEpoch:
+    """What the loop did before it drew batches on a second thread: draw, prepare and train, one after another."""
+
+    def __init__(self, batches, prepare, loader_generators) -> None:
+        self._batches, self._prepare, self._gens = iter(batches), prepare, loader_generators
+
+    def __iter__(self):
+        return self
+
+    def __next__(self):
+        from perception.batch_prefetch import Prefetched
+
+        batch = next(self._batches)
+        return Prefetched(self._prepare(batch), {k: g.get_state() for k, g in self._gens.items()})
+
+    def close(self) -> None:
+        pass
+
+
+def test_stage_2_on_the_batch_drawing_thread_is_the_one_thread_run_bit_for_bit(small_dataset, teachers, tmp_path,
+                                                                                 monkeypatch):
+    from tests.helpers import rerun_log
+
+    cfg = _student(teachers["cam_cnn"], method="cam_st", **CNN, iterations=8, eval_every=4)  # crosses epochs
+    threaded = train(cfg, small_dataset, tmp_path / "threaded", progress=False)
+    monkeypatch.setattr("perception.train.PrefetchedEpoch", _OneThreadEpoch)
+    serial = train(cfg, small_dataset, tmp_path / "serial", progress=False)
+    assert rerun_log(threaded.parent) == rerun_log(serial.parent)
+    assert threaded.read_bytes() == serial.read_bytes()
