@@ -80,8 +80,9 @@ def evaluate_split(segmenter, root: Path, split: str, limit: int | None
         t0 = time.perf_counter()
         res = run_segmenter(segmenter, rgb, rec, prev)
         times.append(time.perf_counter() - t0)
-        wet.append(bool((mask == 1).any()))
-        meter.update(res.cam, mask == 1)
+        truth = mask == 1
+        wet.append(bool(truth.any()))
+        meter.update(res.cam, truth)
     return meter, times, wet
 
 

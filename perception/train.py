@@ -310,7 +310,8 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, progress: bool = 
         bar = tqdm(total=end - start, initial=step - start, desc=f"train {cfg.method}", unit="it",
                    dynamic_ncols=True)
     loader_gens = {"sampler": gen, "augment": train_gen}  # drawn from by the batch-drawing thread only
-    gens = {**loader_gens, **{f"method.{k}": g for k, g in vars(method).items() if isinstance(g, torch.Generator)}}
+    method_gens = {f"method.{k}": g for k, g in vars(method).items() if isinstance(g, torch.Generator)}
+    gens = {**loader_gens, **method_gens}
     loader_rng: dict = {}  # the loader generators' states right after the batch being trained on was drawn
     resumed = None  # the interrupted epoch's iterator, at the saved batch
     if saved is not None:
@@ -325,7 +326,7 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, progress: bool = 
     def current_rng() -> dict:
         """Every stream as the one-thread loop would have left it after this batch: the loader's generators have
         moved on to the next batch on the drawing thread, so theirs are the states recorded with this batch."""
-        rng = capture_rng({k: g for k, g in gens.items() if k not in loader_gens})
+        rng = capture_rng(method_gens)
         rng["generators"] = {**rng["generators"], **loader_rng}
         return rng
 
@@ -350,8 +351,7 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, progress: bool = 
                     it, resumed = resumed, None
                 else:  # the streams the sampler draws this epoch's order from, for a resume within it
                     epoch_rng, epoch_pos, it = capture_rng(gens), 0, iter(loader)
-                epoch = PrefetchedEpoch(it, prepare, loader_gens)  # the next batch is drawn beside this step
-                try:
+                with PrefetchedEpoch(it, prepare, loader_gens) as epoch:  # the next batch is drawn beside this step
                     for item in epoch:
                         if step >= end:
                             break
@@ -394,8 +394,6 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, progress: bool = 
                             last_saved = step
                         if interrupt.requested and step < end:
                             raise TrainingInterrupted(_interrupted(out, last_saved, save_every))
-                finally:
-                    epoch.close()
         except TrainingInterrupted:
             raise
         except KeyboardInterrupt:  # a second Ctrl-C, mid-iteration: the last periodic state is what there is

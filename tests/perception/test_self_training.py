@@ -202,7 +202,10 @@ class _OneThreadEpoch:
         batch = next(self._batches)
         return Prefetched(self._prepare(batch), {k: g.get_state() for k, g in self._gens.items()})
 
-    def close(self) -> None:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
         pass
 
 

@@ -108,12 +108,9 @@ def test_the_validation_scene_shares_nothing_with_the_test_splits():
 def test_the_novel_probe_scene_is_new_to_every_split():
     """The probe the README scores the shipped models on (nothing is chosen on it) must stay outside every split:
     no liquid (by name or colour), container or background of seen / unseen / validation, and its own camera."""
-    from pathlib import Path
+    from pourit_gym.scene_config import ASSETS, resolve_scene
 
-    import pourit_gym
-    from pourit_gym.scene_config import resolve_scene
-
-    probe = load_scene_file(Path(pourit_gym.__file__).parent / "assets" / "scenes" / "novel_probe.json")
+    probe = load_scene_file(ASSETS / "scenes" / "novel_probe.json")
     for other in (PRESETS["seen"], PRESETS["unseen"], resolve_scene("validation")):
         for attr in ("liquids", "sources", "targets", "backgrounds"):
             assert not {x.name for x in getattr(probe, attr)} & {x.name for x in getattr(other, attr)}, attr
