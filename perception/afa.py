@@ -44,7 +44,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from perception.cam import gate_cam, normalise_cam
+from perception.cam import normalise_cam
 from perception.dataset_format import IGNORE_INDEX as IGNORE  # re-exported: the pseudo labels' ignore band
 
 LOW_THRESHOLD = 0.35
@@ -109,12 +109,22 @@ def refine_cam(par: PixelAdaptiveRefinement, images: Tensor, cam: Tensor, positi
                resolution: float = 0.5) -> Tensor:
     """PAR of (B, h, w) maps at ``resolution`` of the input's (AFA runs it at half; at full resolution a stream a few
     pixels wide keeps its edges, for about 5x the cost), back at the input size (B, H, W), min-max normalised and
-    gated by ``positive``: the map that :func:`pseudo_labels` thresholds."""
+    gated by ``positive``: the map that :func:`pseudo_labels` thresholds.
+
+    Only the positive images are refined: a negative's map is zeroed by the gate whatever PAR makes of it, and every
+    step is per image, so skipping them changes no value and halves the cost on paired batches (full resolution
+    is then affordable)."""
     size = images.shape[-2:]
+    positive = positive.reshape(-1).bool()
+    out = torch.zeros((images.shape[0], *size), dtype=cam.dtype, device=cam.device)
+    if not bool(positive.any()):
+        return out
+    images, cam = images[positive], cam[positive]
     small = images if resolution == 1.0 else F.interpolate(images, scale_factor=resolution, mode="bilinear",
                                                             align_corners=False)
     refined = F.interpolate(par(small, cam[:, None]), size=size, mode="bilinear", align_corners=False)
-    return gate_cam(normalise_cam(refined[:, 0]), positive)
+    out[positive] = normalise_cam(refined[:, 0])
+    return out
 
 
 def pseudo_labels(cam: Tensor, labels: Tensor, low: float = LOW_THRESHOLD, high: float = HIGH_THRESHOLD) -> Tensor:

@@ -66,6 +66,22 @@ def test_full_resolution_par_keeps_a_thin_stream_thin():
     assert full < half / 4, (half, full)  # at half resolution the 2-px stripe is one blurred pixel
 
 
+def test_refine_cam_skips_negatives_without_changing_the_positives():
+    img, cam, _ = _thin_stream_and_a_blurry_cam()
+    g = torch.Generator().manual_seed(0)
+    images = torch.cat([img, torch.rand(2, 3, 64, 64, generator=g), img.flip(-1)])
+    cams = torch.cat([cam, torch.rand(2, 64, 64, generator=g), cam.flip(-1)])
+    positive = torch.tensor([True, False, True, False])
+    par = PixelAdaptiveRefinement()
+    for resolution in (0.5, 1.0):
+        batch = refine_cam(par, images, cams, positive, resolution)
+        assert batch.shape == cams.shape and not batch[~positive].any()
+        for i in (0, 2):  # each positive as if refined on its own
+            assert torch.equal(batch[i], refine_cam(par, images[i : i + 1], cams[i : i + 1], positive[i : i + 1],
+                                                    resolution)[0])
+    assert not refine_cam(par, images, cams, torch.zeros(4, dtype=torch.bool)).any()
+
+
 def test_pseudo_labels_have_an_ignore_band_and_negatives_are_background():
     cam = torch.tensor([[[0.1, 0.4, 0.6, 0.9]]]).repeat(2, 1, 1)
     lab = pseudo_labels(cam, torch.tensor([1.0, 0.0]))
