@@ -78,11 +78,26 @@ def test_the_cnn_recipe_configs_parse_and_build():
     from perception.train_config import DEFAULT_CONFIG
 
     names = {p.name for p in Path(DEFAULT_CONFIG).parent.glob("*_cnn.json")}
-    assert {"pourit_cnn.json", "pourit_st_cnn.json", "cam_st_cnn.json", "supervised_cnn.json"} <= names
+    assert {"pourit_cnn.json", "pourit_st_cnn.json", "pourit_st_round4_cnn.json", "cam_st_cnn.json",
+            "cam_st_round4_cnn.json", "supervised_cnn.json"} <= names
     for name in sorted(names):
         cfg = TrainConfig.from_file(Path(DEFAULT_CONFIG).parent / name)
         assert cfg.backbone == "cnn_s4" and cfg.select == "best_validation" and cfg.shared_pair_augment, name
         make_method(cfg).build_model()  # a stage-2 method reads its teacher only when training starts
+
+
+def test_the_fourth_round_configs_differ_from_the_rounds_before_only_by_full_resolution_par():
+    import json
+    from pathlib import Path
+
+    from perception.train_config import DEFAULT_CONFIG
+
+    folder = Path(DEFAULT_CONFIG).parent
+    for method in ("pourit_st", "cam_st"):
+        earlier = json.loads((folder / f"{method}_cnn.json").read_text())
+        fourth = json.loads((folder / f"{method}_round4_cnn.json").read_text())
+        assert TrainConfig.from_dict(earlier).par_resolution == 0.5 and fourth.pop("par_resolution") == 1.0
+        assert fourth == earlier, method
 
 
 def test_config_dilations_reach_the_cnn_and_are_refused_elsewhere():
