@@ -59,6 +59,15 @@ class LandingBiasEstimator:
             out[axis] = values[order[np.searchsorted(cum, cum[-1] / 2)], axis]
         return out
 
+    def start(self, reading: np.ndarray) -> None:
+        """Start the estimate from this one reading (m) now, without waiting for ``init_readings`` of them."""
+        reading = np.asarray(reading, dtype=float)
+        if reading.shape != (2,) or not np.all(np.isfinite(reading)):
+            raise ValueError(f"a bias reading is a finite (x, y) in metres, got {reading!r}")
+        self.bias, self.initialized = reading.copy(), True
+        self._pending, self._rejected = [], []
+        self.accepted += 1
+
     def update(self, reading: np.ndarray, weight: float = 1.0) -> bool:
         """Fold in one bias reading (m) with a weight in (0, 1]; returns whether it was accepted."""
         reading = np.asarray(reading, dtype=float)

@@ -83,6 +83,7 @@ class PourerConfig:
     confirm_confidence: float = 0.5  # a reading this confident (in the corridor) holds the search's tilt
     confirm_readings: int = 2  # and this many in a row confirm the flow as the wrist would
     wrist_confirm_time: float = 1.0  # s: a flow perception confirmed that the wrist has not seen by then was not one
+    onset_tilt_back: bool = True  # before a bias estimate exists, a confident reading outside the mouth starts it
     # the corridor spans what the hidden physics and the pose stub's errors allow: a stream that clung lands below
     # the lip, and the estimated lip itself can be centimetres off along the pour (the source's size error)
     corridor_behind: float = 0.08  # m: a crossing farther behind the estimated lip (toward the source) is not liquid
@@ -137,6 +138,10 @@ class PoseOnlyPourer:
     def visual_onset_refuted(self) -> None:
         """The wrist never saw the flow that perception confirmed: it was a false stream (pose-only: never called)."""
 
+    def sees_onset_miss(self) -> bool:
+        """Whether this step's reading shows the first of the stream landing outside the mouth (pose-only: never)."""
+        return False
+
     # --- the model -------------------------------------------------------------------------
     def predicted_landing(self, observation: ParsedObservation) -> np.ndarray:
         """Where the model says liquid leaving the estimated lip now crosses the mouth's height (x, y)."""
@@ -175,8 +180,11 @@ class PoseOnlyPourer:
             if near and parsed.tilt >= cfg.pre_tilt - 0.02 and np.linalg.norm(error) < 3 * cfg.approach_tolerance:
                 self._set_phase("search")
                 self.flow.watch()
+        onset_miss = self.sees_onset_miss()
         if self.phase == "search":
             tilt_rate = 0.0 if self.sees_stream() else cfg.search_rate
+            if onset_miss:
+                tilt_rate = -cfg.spill_tilt_back
             self.wrist_confirmed = self.flow.flow_confirmed()
             if self.wrist_confirmed or self.stream_confirmed():
                 self._set_phase("probe")
@@ -196,8 +204,11 @@ class PoseOnlyPourer:
                 # the stream's regime (clinging, separated) then changes slowly enough for the servo to follow it
                 start = max(min(self.setpoint, rate + cfg.ramp_lead), cfg.probe_flow)
                 self.setpoint = min(start + cfg.ramp_rate * dt, cfg.working_flow)
-            if miss > cfg.spill_miss * radius:  # the stream would miss: stop it while the aim moves
-                tilt_rate = -cfg.spill_tilt_back if rate > 0.005 else 0.0
+            if onset_miss:  # seen, not yet measured by the (lagging) wrist: stop it now
+                tilt_rate = -cfg.spill_tilt_back
+            elif miss > cfg.spill_miss * radius:  # the stream would miss: stop it while the aim moves
+                # (if there is a stream: the wrist or perception sees one; the wrist lags)
+                tilt_rate = -cfg.spill_tilt_back if rate > 0.005 or self.sees_stream() else 0.0
             else:
                 tilt_rate = float(np.clip(cfg.flow_gain * (self.setpoint - rate), -cfg.max_pour_tilt_rate,
                                           cfg.max_pour_tilt_rate))
@@ -236,6 +247,7 @@ class VisualServoPourer(PoseOnlyPourer):
         self._seen = 0  # consecutive confident readings in the corridor
         self._held: tuple[np.ndarray, float] | None = None  # a reading seen before the flow was confirmed
         self._trust_visual_onset = True  # until perception confirms a flow the wrist never sees
+        self._onset_miss = False  # this step's reading started the estimate on a stream landing outside the mouth
 
     def _weight(self, observation: ParsedObservation) -> float:
         """The reading's weight: perception's confidence, zero outside the physics corridor or when invalid."""
@@ -257,6 +269,27 @@ class VisualServoPourer(PoseOnlyPourer):
     def stream_confirmed(self) -> bool:
         return self._trust_visual_onset and self._seen >= self.config.confirm_readings
 
+    def sees_onset_miss(self) -> bool:
+        return self._onset_miss
+
+    def _starts_on_onset_miss(self, observation: ParsedObservation, weight: float) -> bool:
+        """Whether this reading is the first sight of a stream landing outside the mouth, before any estimate.
+
+        The first drops land blind (the model's bias is unknown until readings arrive), and what leaves the lip
+        before the servo reacts is spilled. Waiting for the usual start — two readings, the wrist's confirmation
+        — costs a few tenths of a second of flow, and once the flow is cut back the thinner stream is often seen
+        less confidently, so the second reading may be late: the stream trickles outside meanwhile. So one
+        confident reading in the corridor that crosses farther than ``spill_miss`` mouth radii from the mouth
+        starts the estimate and stops the flow at once; after that, the estimate's gate decides (a single
+        reading no longer can) and a wrong start is undone as any changed stream is (two consistent rejections).
+        """
+        cfg = self.config
+        if not cfg.onset_tilt_back or self.bias.initialized or not self._trust_visual_onset:
+            return False
+        if self.phase not in ("search", "probe", "pour") or weight < cfg.confirm_confidence:
+            return False
+        return float(np.linalg.norm(observation.distance)) > cfg.spill_miss * max(observation.target_mouth_radius, 0.01)
+
     def corridor_weight(self, crossing: np.ndarray, predicted: np.ndarray, observation: ParsedObservation) -> float:
         """1 if ``crossing`` (x, y) is where liquid from the lip can be, else 0."""
         cfg = self.config
@@ -273,6 +306,12 @@ class VisualServoPourer(PoseOnlyPourer):
     def update_correction(self, observation: ParsedObservation) -> None:
         weight = self._weight(observation)
         self._seen = self._seen + 1 if weight >= self.config.confirm_confidence else 0
+        self._onset_miss = self._starts_on_onset_miss(observation, weight)
+        if self._onset_miss:
+            self._held = None
+            self.bias.start(observation.target_mouth[:2] + observation.distance - self._predicted)
+            self._aim_with_bias()
+            return
         if self.phase == "search":
             # the flow is not confirmed yet: keep a confident reading, use it once it is (by the next one, or the
             # wrist); a less confident one does not count before then

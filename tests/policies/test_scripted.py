@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -174,3 +176,51 @@ def test_a_stream_only_perception_sees_is_refuted_by_the_wrist(monkeypatch):
     for _ in range(4):
         pol.act(_obs(false_stream))
     assert pol.phase == "search" and not pol.sees_stream()  # perception no longer confirms, nor holds the tilt
+
+
+@pytest.mark.parametrize("enabled", [True, False])
+def test_the_first_confident_reading_of_a_miss_starts_the_estimate_and_stops_the_flow(monkeypatch, enabled):
+    """Before a bias estimate exists, one confident reading outside the mouth starts it and tilts back at once (the
+    lagging wrist may not have seen the flow yet); one inside the mouth holds the search's tilt, as before; once an
+    estimate exists, a single reading no longer can (the estimate's gate decides)."""
+    monkeypatch.setattr(ParsedObservation, "parse", classmethod(lambda cls, parsed: parsed))  # act() on _obs()
+    obs = _obs()
+    offset = VisualServoPourer().predicted_landing(obs) - obs.target_mouth[:2]
+
+    def aimed_obs(distance=(0.0, 0.0), valid=True) -> ParsedObservation:
+        """The target moved under the model's landing: a reading of (0, 0) is where the model says."""
+        return dataclasses.replace(_obs(distance, valid), target_center=obs.target_center + np.r_[offset, 0.0])
+
+    def first_reaction(distance, estimated: bool = False) -> tuple[float, VisualServoPourer]:
+        pol = VisualServoPourer(PourerConfig(onset_tilt_back=enabled))
+        pol.phase = "search"  # arrived at the pouring point
+        pol.flow.watch()
+        for _ in range(6):
+            pol.act(aimed_obs(valid=False))  # the source at rest
+        if estimated:  # a bias estimate exists already
+            pol.bias.update(np.zeros(2))
+            pol.bias.update(np.zeros(2))
+        return float(pol.act(aimed_obs(distance))[3]), pol
+
+    clung = np.array([0.0, 0.06])  # 6 cm short of the model's landing, toward the source: outside the mouth
+    assert np.linalg.norm(clung) > obs.target_mouth_radius
+    tilt, pol = first_reaction(clung)
+    if enabled:
+        assert tilt < 0.0 and pol.bias.initialized and pol.correction == pytest.approx(clung, abs=1e-9)
+    else:
+        assert tilt == 0.0 and not pol.bias.initialized  # held, waiting for a second reading or the wrist
+    tilt, pol = first_reaction((0.0, 0.01))
+    assert tilt == 0.0 and not pol.bias.initialized  # inside the mouth: hold the tilt, as before
+    tilt, pol = first_reaction(clung, estimated=True)
+    assert tilt == 0.0 and pol.correction == pytest.approx([0.0, 0.0])  # the estimate's gate decides
+
+
+def test_the_estimate_can_start_from_one_reading_and_refuses_a_bad_one():
+    est = LandingBiasEstimator()
+    est.start(np.array([0.0, 0.05]))
+    assert est.initialized and est.bias == pytest.approx([0.0, 0.05])
+    for _ in range(2):  # a wrong start is undone as a changed stream is: two consistent rejections
+        est.update(np.array([0.0, -0.01]))
+    assert est.bias == pytest.approx([0.0, -0.01])
+    with pytest.raises(ValueError, match="nan"):
+        est.start(np.array([np.nan, 0.0]))
