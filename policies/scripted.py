@@ -236,8 +236,10 @@ class VisualServoPourer(PoseOnlyPourer):
     when that liquid left the lip — is weighted by perception's confidence and
     by a physics corridor (from just behind the lip to just beyond the farthest
     landing a real exit speed gives, close to the pouring plane); a reading
-    outside it is a false blob, not a miss. Without readings the servo is the
-    pose-only pourer.
+    outside it is a false blob, not a miss. Before any estimate exists, the first
+    confident reading of a stream landing outside the mouth starts it and tilts
+    back at once (:meth:`_starts_on_onset_miss`). Without readings the servo is
+    the pose-only pourer.
     """
 
     def reset(self) -> None:
