@@ -95,6 +95,12 @@ class PourerConfig:
             raise ValueError(f"PourerConfig.control_hz must be in [1, 60] Hz, got {self.control_hz!r}")
 
 
+def miss_radius(observation: ParsedObservation) -> float:
+    """The mouth radius that misses are measured in (m): the estimated one, at least 1 cm, so that a size estimate
+    near zero does not make every landing a miss."""
+    return max(observation.target_mouth_radius, 0.01)
+
+
 @dataclass
 class PoseOnlyPourer:
     """Open-loop (in the liquid) pourer: pouring point from estimated poses and sizes only."""
@@ -169,7 +175,7 @@ class PoseOnlyPourer:
         error = aim - lip
         velocity = cfg.position_gain * error + parsed.target_velocity
         miss = float(np.linalg.norm(self._predicted + self.correction - parsed.target_mouth[:2]))
-        radius = max(parsed.target_mouth_radius, 0.01)
+        radius = miss_radius(parsed)
         rate = self.flow.rate
 
         tilt_rate = 0.0
@@ -290,7 +296,7 @@ class VisualServoPourer(PoseOnlyPourer):
             return False
         if self.phase not in ("search", "probe", "pour") or weight < cfg.confirm_confidence:
             return False
-        return float(np.linalg.norm(observation.distance)) > cfg.spill_miss * max(observation.target_mouth_radius, 0.01)
+        return float(np.linalg.norm(observation.distance)) > cfg.spill_miss * miss_radius(observation)
 
     def corridor_weight(self, crossing: np.ndarray, predicted: np.ndarray, observation: ParsedObservation) -> float:
         """1 if ``crossing`` (x, y) is where liquid from the lip can be, else 0."""
