@@ -139,13 +139,24 @@ def score(frames: list[LoopFrame], readings: list[Reading], confident: float) ->
     """The loop-frame metrics of one model on ``frames`` (see the module docstring)."""
     meter = ConfusionMeter()
     dry = wet = false = covered = 0
+    dry_in = {"before_onset": 0, "after_pour": 0}  # dry frames before a pour's first / after its last wet frame
+    false_in = dict.fromkeys(dry_in, 0)
+    wet_steps: dict[int, list[int]] = {}
+    for k, f in enumerate(frames):
+        if len(f.flying):
+            wet_steps.setdefault(f.pour, []).append(k)
     errors: list[tuple[float, float]] = []  # (confidence, error m) of confident readings with a true crossing
-    for f, r in zip(frames, readings):
+    for k, (f, r) in enumerate(zip(frames, readings)):
         meter.update(r.score, f.frame.liquid_mask)
         sure = r.valid and r.confidence >= confident
         if len(f.flying) == 0:
             dry += 1
             false += sure
+            steps = wet_steps.get(f.pour, [])
+            when = "before_onset" if not steps or k < steps[0] else "after_pour" if k > steps[-1] else None
+            if when is not None:
+                dry_in[when] += 1
+                false_in[when] += sure
         else:
             wet += 1
             covered += sure
@@ -155,6 +166,7 @@ def score(frames: list[LoopFrame], readings: list[Reading], confident: float) ->
     return {
         "frames": len(frames), "dry_frames": dry, "wet_frames": wet,
         "false_stream_rate": false / dry if dry else None,
+        **{f"false_stream_rate_{w}": false_in[w] / dry_in[w] if dry_in[w] else None for w in dry_in},
         "coverage": covered / wet if wet else None,
         "confident_readings": len(errors),
         "far_rate": float(np.mean(err > FAR_M)) if len(err) else None,

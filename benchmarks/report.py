@@ -115,9 +115,9 @@ def _pct(v: float | None) -> str:
 
 def loop_frames_table(data: dict) -> str:
     """Per scene and model: false streams, far confident readings, coverage, mIoU; glass / opaque sources apart."""
-    lines = ["| scene | model | false-stream % (glass / opaque) | confident > 2 cm % (glass / opaque) | "
-             "coverage % | median error (mm) | mIoU | frames (dry / wet) |",
-             "|---|---|---:|---:|---:|---:|---:|---:|"]
+    lines = ["| scene | model | false-stream % (glass / opaque) | before onset / after pour % | "
+             "confident > 2 cm % (glass / opaque) | coverage % | median error (mm) | mIoU | frames (dry / wet) |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
     for scene, rows in data["scenes"].items():
         for key, row in rows.items():
             a, g, o = row["all"], row.get("glass") or {}, row.get("opaque") or {}
@@ -125,6 +125,7 @@ def loop_frames_table(data: dict) -> str:
             lines.append(
                 f"| {scene} | {_label(key)} (`{key}`) | {_pct(a['false_stream_rate'])} "
                 f"({_pct(g.get('false_stream_rate'))} / {_pct(o.get('false_stream_rate'))}) | "
+                f"{_pct(a.get('false_stream_rate_before_onset'))} / {_pct(a.get('false_stream_rate_after_pour'))} | "
                 f"{_pct(a['far_rate'])} ({_pct(g.get('far_rate'))} / {_pct(o.get('far_rate'))}) | "
                 f"{_pct(a['coverage'])} | {med} | {a['mIoU']:.1f} | {a['dry_frames']} / {a['wet_frames']} |")
     return "\n".join(lines)

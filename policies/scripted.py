@@ -84,6 +84,13 @@ class PourerConfig:
     confirm_readings: int = 2  # and this many in a row confirm the flow as the wrist would
     wrist_confirm_time: float = 1.0  # s: a flow perception confirmed that the wrist has not seen by then was not one
     onset_tilt_back: bool = True  # before a bias estimate exists, a confident reading outside the mouth starts it
+    # what keeps a wrong perception from doing harm (chosen on validation): readings that contradict the wrist or
+    # jump are not followed
+    onset_readings: int = 1  # consistent confident readings in a row before an onset miss tilts back
+    consistency_gate: float = 0.03  # m: consecutive confident crossings farther apart are not one stream
+    hold_unconfirmed: bool = False  # a flow only perception has seen holds the tilt (no regulation up on it)
+    wrist_recent: float = 0.0  # s: perception alone tilts back for a miss only this soon after the wrist saw flow
+    refute_visual_start: bool = False  # an onset miss the wrist does not confirm in wrist_confirm_time is undone
     # the corridor spans what the hidden physics and the pose stub's errors allow: a stream that clung lands below
     # the lip, and the estimated lip itself can be centimetres off along the pour (the source's size error)
     corridor_behind: float = 0.08  # m: a crossing farther behind the estimated lip (toward the source) is not liquid
@@ -119,6 +126,7 @@ class PoseOnlyPourer:
         self.setpoint = 0.0  # the flow being held (fraction/s)
         self.correction = np.zeros(2)  # the aim's shift (m): the servo's estimate of the model's bias
         self.wrist_confirmed = False  # whether the wrist has seen the flow (perception alone may have confirmed it)
+        self.since_wrist_flow = np.inf  # s since the wrist's rate last showed flow
         self._predicted: np.ndarray | None = None  # landing the model predicted at the previous step
 
     @property
@@ -146,6 +154,11 @@ class PoseOnlyPourer:
 
     def sees_onset_miss(self) -> bool:
         """Whether this step's reading shows the first of the stream landing outside the mouth (pose-only: never)."""
+        return False
+
+    def visual_start_refuted(self) -> bool:
+        """Whether an estimate perception alone started in the search has gone unconfirmed by the wrist too long
+        (pose-only: never)."""
         return False
 
     # --- the model -------------------------------------------------------------------------
@@ -177,6 +190,7 @@ class PoseOnlyPourer:
         miss = float(np.linalg.norm(self._predicted + self.correction - parsed.target_mouth[:2]))
         radius = miss_radius(parsed)
         rate = self.flow.rate
+        self.since_wrist_flow = 0.0 if rate > 0.005 else self.since_wrist_flow + dt
 
         tilt_rate = 0.0
         if self.phase == "approach":
@@ -202,6 +216,8 @@ class PoseOnlyPourer:
                 self.visual_onset_refuted()
                 self._set_phase("search")
                 self.setpoint = 0.0
+        if self.phase == "search" and self.visual_start_refuted():
+            self.visual_onset_refuted()
         if self.phase in ("probe", "pour"):
             if self.phase == "probe" and self.aimed():
                 self._set_phase("pour")
@@ -213,11 +229,15 @@ class PoseOnlyPourer:
             if onset_miss:  # seen, not yet measured by the (lagging) wrist: stop it now
                 tilt_rate = -cfg.spill_tilt_back
             elif miss > cfg.spill_miss * radius:  # the stream would miss: stop it while the aim moves
-                # (if there is a stream: the wrist or perception sees one; the wrist lags)
-                tilt_rate = -cfg.spill_tilt_back if rate > 0.005 or self.sees_stream() else 0.0
+                # (if there is a stream: the wrist or perception sees one; the wrist lags, but a stream perception
+                # alone reports long after the wrist last saw flow is not followed)
+                seen = self.sees_stream() and (cfg.wrist_recent <= 0 or self.since_wrist_flow <= cfg.wrist_recent)
+                tilt_rate = -cfg.spill_tilt_back if rate > 0.005 or seen else 0.0
             else:
                 tilt_rate = float(np.clip(cfg.flow_gain * (self.setpoint - rate), -cfg.max_pour_tilt_rate,
                                           cfg.max_pour_tilt_rate))
+                if cfg.hold_unconfirmed and not self.wrist_confirmed:
+                    tilt_rate = min(tilt_rate, 0.0)  # perception's flow, not yet the wrist's: hold, do not open
             # the commanded flow is what is still to come (a glugging or lagging rate estimate is not)
             if self.poured.poured + self.setpoint * cfg.stop_anticipation >= parsed.request + cfg.stop_margin:
                 self._set_phase("stop")
@@ -256,6 +276,8 @@ class VisualServoPourer(PoseOnlyPourer):
         self._held: tuple[np.ndarray, float] | None = None  # a reading seen before the flow was confirmed
         self._trust_visual_onset = True  # until perception confirms a flow the wrist never sees
         self._onset_miss = False  # this step's reading started the estimate on a stream landing outside the mouth
+        self._last_crossing: np.ndarray | None = None  # the previous confident reading's crossing (x, y)
+        self._visual_start: float | None = None  # when perception alone started the estimate (s), until the wrist
 
     def _weight(self, observation: ParsedObservation) -> float:
         """The reading's weight: perception's confidence, zero outside the physics corridor or when invalid."""
@@ -272,10 +294,15 @@ class VisualServoPourer(PoseOnlyPourer):
         self._trust_visual_onset = False
         self.bias.reset()
         self.correction = np.zeros(2)
-        self._seen, self._held = 0, None
+        self._seen, self._held, self._visual_start = 0, None, None
 
     def stream_confirmed(self) -> bool:
         return self._trust_visual_onset and self._seen >= self.config.confirm_readings
+
+    def visual_start_refuted(self) -> bool:
+        if not self.config.refute_visual_start or self._visual_start is None or self.wrist_confirmed or self.flow.flow_confirmed():
+            return False
+        return self.time - self._visual_start >= self.config.wrist_confirm_time
 
     def sees_onset_miss(self) -> bool:
         return self._onset_miss
@@ -296,7 +323,22 @@ class VisualServoPourer(PoseOnlyPourer):
             return False
         if self.phase not in ("search", "probe", "pour") or weight < cfg.confirm_confidence:
             return False
+        if self._seen < cfg.onset_readings:
+            return False
         return float(np.linalg.norm(observation.distance)) > cfg.spill_miss * miss_radius(observation)
+
+    def _count_consistent(self, observation: ParsedObservation, weight: float) -> None:
+        """Count consecutive confident readings of one stream: a crossing that jumps more than
+        ``consistency_gate`` from the previous confident one starts the count again (a stream moves by
+        millimetres a step; a blob on an edge or a rim appears somewhere else)."""
+        if weight < self.config.confirm_confidence:
+            self._seen, self._last_crossing = 0, None
+            return
+        crossing = observation.target_mouth[:2] + observation.distance
+        jumped = self._last_crossing is not None and np.linalg.norm(crossing - self._last_crossing) > \
+            self.config.consistency_gate
+        self._seen = 1 if jumped else self._seen + 1
+        self._last_crossing = crossing
 
     def corridor_weight(self, crossing: np.ndarray, predicted: np.ndarray, observation: ParsedObservation) -> float:
         """1 if ``crossing`` (x, y) is where liquid from the lip can be, else 0."""
@@ -313,10 +355,14 @@ class VisualServoPourer(PoseOnlyPourer):
 
     def update_correction(self, observation: ParsedObservation) -> None:
         weight = self._weight(observation)
-        self._seen = self._seen + 1 if weight >= self.config.confirm_confidence else 0
+        self._count_consistent(observation, weight)
+        if self.wrist_confirmed:
+            self._visual_start = None
         self._onset_miss = self._starts_on_onset_miss(observation, weight)
         if self._onset_miss:
             self._held = None
+            if not self.wrist_confirmed:
+                self._visual_start = self.time
             self.bias.start(observation.target_mouth[:2] + observation.distance - self._predicted)
             self._aim_with_bias()
             return

@@ -76,3 +76,50 @@ class ConfidenceModel:
 
 
 reading_confidence = ConfidenceModel()
+
+
+@dataclass(frozen=True)
+class ReadingCalibration:
+    """What the lifted stream's shape cannot tell, folded into the reading's confidence (each factor in [0, 1]).
+
+    A mask on a glass edge or on a full glass source can lift to a smooth curve that starts at the lip — the shape
+    factors above pass it — yet two other signals tell it from a stream (measured on the validation scene's loop
+    frames, ``python -m benchmarks.loop_frames --scenes validation``):
+
+    * **the classifier's score**: on the frames with nothing in flight where a mask still fired, the image-level
+      probability that liquid is flowing stays lower than on real streams; the factor rises from 0 at
+      ``score_floor`` to 1 at probability 1 (a square root, so a sure classifier is barely discounted);
+    * **temporal consistency**: a stream moves by millimetres between control steps; a reading with no valid
+      reading the step before, or one that jumped more than ``jump`` metres from it, gets ``first_reading``.
+
+    The defaults were chosen on the validation scene's loop frames only (docs/perception.md).
+    """
+
+    score_floor: float = 0.0  # classifier probability where the score factor reaches 0 (0: no score factor)
+    first_reading: float = 1.0  # factor of a reading without a consistent predecessor (1: no temporal factor)
+    jump: float = 0.03  # m between consecutive readings' crossings
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.score_floor < 1.0:
+            raise ValueError(f"ReadingCalibration.score_floor must be in [0, 1), got {self.score_floor!r}")
+        if not 0.0 <= self.first_reading <= 1.0:
+            raise ValueError(f"ReadingCalibration.first_reading must be in [0, 1], got {self.first_reading!r}")
+        if not self.jump > 0.0:
+            raise ValueError(f"ReadingCalibration.jump must be > 0 m, got {self.jump!r}")
+
+    def score_factor(self, score: float | None) -> float:
+        """The factor for the classifier's probability ``score`` (None: a mask without a score, factor 1)."""
+        if score is None or self.score_floor == 0.0:
+            return 1.0
+        if not np.isfinite(score):
+            return 0.0
+        return float(np.sqrt(np.clip((score - self.score_floor) / (1.0 - self.score_floor), 0.0, 1.0)))
+
+    def temporal_factor(self, offset: np.ndarray, previous: np.ndarray | None) -> float:
+        """The factor of a reading at ``offset`` (m) after the previous step's valid reading (None: there was none)."""
+        if previous is None or float(np.linalg.norm(np.asarray(offset) - previous)) > self.jump:
+            return self.first_reading
+        return 1.0
+
+
+reading_calibration = ReadingCalibration()

@@ -1,0 +1,90 @@
+"""What keeps a wrong perception from doing harm: readings that contradict the wrist or jump are not followed."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from policies import PourerConfig, VisualServoPourer
+from policies.observation import ParsedObservation
+from tests.policies.test_scripted import _obs
+
+GUARDED = dict(hold_unconfirmed=True, wrist_recent=1.0, refute_visual_start=True, onset_readings=2)
+
+
+@pytest.fixture(autouse=True)
+def _parsed(monkeypatch):
+    monkeypatch.setattr(ParsedObservation, "parse", classmethod(lambda cls, parsed: parsed))  # act() on _obs()
+
+
+_OFFSET = VisualServoPourer().predicted_landing(_obs()) - _obs().target_mouth[:2]
+
+
+def _aimed(distance=(0.0, 0.0), valid=True) -> ParsedObservation:
+    """The target moved under the model's landing: a reading of (0, 0) is where the model says."""
+    obs = _obs(distance, valid)
+    return dataclasses.replace(obs, target_center=obs.target_center + np.r_[_OFFSET, 0.0])
+
+
+def _at_the_pouring_point(**config) -> tuple[VisualServoPourer, np.ndarray]:
+    """A servo in the search at the pouring point, after a wrist baseline of the source at rest, and a reading
+    6 cm short of the model's landing (outside the mouth)."""
+    pol = VisualServoPourer(PourerConfig(**config))
+    pol.phase = "search"
+    pol.flow.watch()
+    for _ in range(6):
+        pol.act(_aimed(valid=False))
+    return pol, np.array([0.0, 0.06])
+
+
+def test_an_onset_miss_needs_consistent_readings_when_asked():
+    pol, miss = _at_the_pouring_point(**GUARDED)
+    assert pol.act(_aimed(miss))[3] == 0.0 and not pol.bias.initialized  # one reading: held, not acted on
+    assert pol.act(_aimed(miss + np.array([0.0, 0.002])))[3] < 0.0 and pol.bias.initialized  # the second: tilt back
+    pol, miss = _at_the_pouring_point(**GUARDED)
+    pol.act(_aimed(miss))
+    jumped = miss + np.array([0.0, -0.05])  # 5 cm from the first: another blob, not the same stream
+    pol.act(_aimed(jumped))
+    assert not pol.bias.initialized and pol._seen == 1
+
+
+def test_a_flow_only_perception_saw_holds_the_tilt():
+    """Perception confirmed a flow the wrist has not seen: regulating toward the probe flow would open the source
+    at up to max_pour_tilt_rate on a false stream; guarded, it holds."""
+    for hold, opens in ((False, True), (True, False)):
+        pol, miss = _at_the_pouring_point(hold_unconfirmed=hold)
+        inside = np.zeros(2)  # where the model says: inside the mouth
+        pol.act(_aimed(inside))
+        pol.act(_aimed(inside))
+        assert pol.phase == "probe" and not pol.wrist_confirmed
+        tilt = pol.act(_aimed(inside))[3]
+        assert (tilt > 0.0) == opens and tilt >= 0.0
+
+
+def test_an_onset_miss_the_wrist_never_confirms_is_undone():
+    for refute in (False, True):
+        pol, miss = _at_the_pouring_point(refute_visual_start=refute)
+        pol.act(_aimed(miss))  # one confident reading outside the mouth starts the estimate (onset_readings 1)
+        assert pol.bias.initialized and pol.phase == "search"
+        for _ in range(int(round(pol.config.wrist_confirm_time / pol.control_dt)) + 1):
+            pol.act(_aimed(valid=False))  # the fill never moves
+        assert pol.bias.initialized != refute
+        assert (pol.correction == pytest.approx([0.0, 0.0])) == refute
+
+
+@pytest.mark.parametrize("wrist_recent", [0.0, 1.0])
+def test_a_miss_perception_alone_reports_long_after_the_wrist_saw_flow_does_not_tilt_back(wrist_recent):
+    """The estimate says the stream lands 6 cm short (outside the mouth) and perception keeps reporting it, but the
+    wrist has seen no flow for 5 s: guarded, the servo does not tilt back on perception alone."""
+    pol = VisualServoPourer(PourerConfig(wrist_recent=wrist_recent))
+    pol.phase, pol.wrist_confirmed, pol.setpoint = "pour", True, 0.1
+    short = np.array([0.0, 0.06])
+    for _ in range(2):
+        pol.bias.update(short)
+    pol.act(_aimed(short))
+    pol.since_wrist_flow = 5.0
+    tilt = pol.act(_aimed(short))[3]
+    assert pol.sees_stream() and np.linalg.norm(pol.correction - short) < 0.01
+    assert tilt >= 0.0 if wrist_recent else tilt < 0.0
