@@ -109,7 +109,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     elapsed = time.perf_counter() - t0
     print("\n" + markdown(table, scenes, args.episodes, args.seed))
     print(f"\n{elapsed:.0f} s on {platform.machine()} with {args.workers} worker(s); "
-          "the full table: python -m benchmarks.pouring_success --episodes 30")
+          "the full table: python -m benchmarks.pouring_success (50 episodes a cell)")
     if args.json:
         write_text_atomic(args.json, json.dumps({"episodes": args.episodes, "seed": args.seed, "elapsed_s": elapsed,
                                                  "table": table, "episodes_detail": records}, indent=2))

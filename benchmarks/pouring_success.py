@@ -1,6 +1,6 @@
 """Closed-loop pouring success: the paper's Tab. 3 in simulation.
 
-    python -m benchmarks.pouring_success --episodes 30 --workers 2 --json results/pouring_success.json
+    python -m benchmarks.pouring_success --episodes 50 --workers 2 --json results/pouring_success.json
 
 Rows are methods — the open-loop pose-only pourer (``pose-only``) and the visual
 servo fed by each perception model of :data:`perception.registry.MODELS`, by its
@@ -19,7 +19,6 @@ figures (15 attempts per cell) are printed for reference.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import platform
 import sys
@@ -33,7 +32,7 @@ import numpy as np
 from benchmarks.machine import machine_description
 from perception.io.output_files import check_writable, write_text_atomic
 from perception.registry import MODELS, check_key, models_in
-from policies.evaluate import evaluate, summarise, to_records
+from policies.evaluate import Cell, evaluate_cells, summarise, to_records
 from policies.failure import CAUSES
 from policies.statistics import paired_comparison
 from pourit_gym.registration import ENV_ID_BY_MOTION, MOTION_LABELS
@@ -86,28 +85,24 @@ def run_table(
 ) -> tuple[dict, list[dict]]:
     """Summaries ``{method: {motion: summary}}`` and every episode's record (with method and motion).
 
+    Every cell's episodes go to one pool of ``workers`` processes (:func:`policies.evaluate.evaluate_cells`: a
+    worker builds an env per cell and loads each perception model once, for all the cells it serves); the
+    records are those of each cell evaluated alone, in the table's order, whatever the number of workers.
     ``env_kwargs``: passed to every env (``{"scene": ...}`` for another asset set). ``backend``/``address``: as
     :func:`policies.evaluate.evaluate`'s; on Ray, every cell runs in one session.
     """
     check_methods(methods)
     for s in motions:
         check_key(s, MOTIONS, "motion")
-    table: dict[str, dict] = {}
+    cells = [(m, s) for m in methods for s in motions]
+    results = evaluate_cells([Cell(MOTIONS[s], METHODS[m].policy, episodes, seed, METHODS[m].perception, env_kwargs)
+                              for m, s in cells], workers=workers, progress=progress, threads=threads,
+                             backend=backend, address=address)
+    table: dict[str, dict] = {m: {} for m in methods}
     records: list[dict] = []
-    with contextlib.ExitStack() as session:
-        if backend == "ray":
-            from policies.ray_backend import ray_session
-
-            session.enter_context(ray_session(workers, address))
-        for m in methods:
-            spec = METHODS[m]
-            table[m] = {}
-            for s in motions:
-                res = evaluate(MOTIONS[s], spec.policy, episodes, seed=seed, perception=spec.perception,
-                               workers=workers, env_kwargs=env_kwargs, progress=progress, threads=threads,
-                               backend=backend, address=address)
-                table[m][s] = summarise(res)
-                records += [{"method": m, "motion": s, **r} for r in to_records(res)]
+    for (m, s), res in zip(cells, results):
+        table[m][s] = summarise(res)
+        records += [{"method": m, "motion": s, **r} for r in to_records(res)]
     return table, records
 
 
@@ -231,7 +226,7 @@ def merge(paths: list[Path], out: Path | None = None) -> dict:
 
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--episodes", type=int, default=30, help="episodes per cell")
+    parser.add_argument("--episodes", type=int, default=50, help="episodes per cell")
     parser.add_argument("--seed", type=int, default=0, help="first episode seed")
     parser.add_argument("--methods", nargs="+", default=list(DEFAULT_METHODS),
                         help=f"rows: {', '.join(METHODS)} (default: {' '.join(DEFAULT_METHODS)})")

@@ -3,7 +3,13 @@
 Episodes are independent and seeded (seed, seed+1, ...), so they can be spread
 over worker processes, one simulator each, or over Ray tasks on one machine or a
 cluster (:mod:`policies.ray_backend`); results come back in seed order and are
-identical whatever the number of workers or the backend.
+identical whatever the number of workers or the backend. :func:`evaluate_cells` runs many evaluations (a
+benchmark table's cells) on one pool of workers.
+
+A worker process keeps what it built for the next job (:class:`WorkerCache`): its envs, by (env id, perception,
+env kwargs), a few at a time, and one copy of each perception model for all of them, so a worker loads a model
+once however many cells it serves. An episode depends on its seed alone (``env.reset(seed=...)`` restores the
+world, and the perception's state), not on what the env or the model ran before.
 
 Worker processes start by ``forkserver`` (``spawn`` where there is none), not
 ``fork``: a process forked from one that has run torch (a learned perception
@@ -18,10 +24,12 @@ from __future__ import annotations
 import inspect
 import multiprocessing
 import os
+import pickle
 import sys
 import time
+from collections import OrderedDict
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -93,20 +101,92 @@ def run_episode(env: gym.Env, policy: Policy, seed: int) -> EpisodeResult:
     )
 
 
+MAX_CACHED_ENVS = 4  # envs a worker keeps (~40 MB each): a table's cells come one after another, so a few suffice
+
+
+class WorkerCache:
+    """What one process has built for its episodes, kept for its next jobs: envs by (env id, perception, env
+    kwargs), the ``max_envs`` most recently used (older ones closed), policies by (name, control rate), and one
+    copy of each perception model, shared by all its envs (:func:`pourit_gym.perception_adapter.share_models`): a
+    model is loaded at most once per process. Its envs run one episode at a time (never two at once), and every
+    ``reset`` resets the perception's state, so an episode's record does not depend on what ran before it.
+    """
+
+    def __init__(self, max_envs: int = MAX_CACHED_ENVS) -> None:
+        self.max_envs = max_envs
+        self.envs: OrderedDict[Any, gym.Env] = OrderedDict()
+        self.models: dict[str, Any] = {}  # perception key -> the model object every env of this process uses
+        self.policies: dict[tuple[str, float], Policy] = {}
+
+    def env(self, env_id: str, perception: Any, env_kwargs: dict | None) -> gym.Env:
+        from pourit_gym.perception_adapter import share_models
+
+        env_kwargs = env_kwargs or {}
+        key = _env_key(env_id, perception, env_kwargs)
+        if key in self.envs:
+            self.envs.move_to_end(key)
+            return self.envs[key]
+        with share_models(self.models):
+            env = gym.make(env_id, perception=perception, **env_kwargs)
+        self.envs[key] = env
+        while len(self.envs) > self.max_envs:
+            self.envs.popitem(last=False)[1].close()
+        return env
+
+    def policy(self, name: str, control_hz: float) -> Policy:
+        key = (name, float(control_hz))
+        if key not in self.policies:
+            self.policies[key] = make_policy(name, control_hz=control_hz)
+        return self.policies[key]
+
+    def discard(self, env: gym.Env) -> None:
+        """Drop (and close) ``env``: after an episode failed in it, its state is not to be trusted."""
+        for key in [k for k, e in self.envs.items() if e is env]:
+            del self.envs[key]
+        env.close()
+
+    def close(self) -> None:
+        while self.envs:
+            self.envs.popitem()[1].close()
+
+
+def _env_key(env_id: str, perception: Any, env_kwargs: dict) -> Any:
+    """The cache key of an env: its arguments as pickled (what a worker receives), else, for arguments that do not
+    pickle (an in-process evaluation's perception object), their identities."""
+    try:
+        return pickle.dumps((env_id, perception, sorted(env_kwargs.items())))
+    except Exception:  # noqa: BLE001 - anything unpicklable: keyed by identity, for this process's lifetime
+        return (env_id, id(perception), tuple((k, id(v)) for k, v in sorted(env_kwargs.items())))
+
+
+_PROCESS_CACHE: WorkerCache | None = None
+
+
+def worker_cache() -> WorkerCache:
+    """This process's :class:`WorkerCache` (a worker process's or a Ray worker's), made on first use."""
+    global _PROCESS_CACHE
+    if _PROCESS_CACHE is None:
+        _PROCESS_CACHE = WorkerCache()
+    return _PROCESS_CACHE
+
+
 def run_chunk(args: tuple[str, str, Any, dict, list[int], int]) -> list[EpisodeResult]:
-    """The episodes of ``seeds`` in one fresh env: what a worker process or a Ray task runs.
+    """The episodes of ``seeds``: what a worker process or a Ray task runs, in the env (and with the policy) this
+    process built for the same arguments before, else in a new one (:func:`worker_cache`).
 
     ``args``: (env id, policy name, perception, env kwargs, seeds, torch threads).
     """
     env_id, policy_name, perception, env_kwargs, seeds, threads = args
-    env = gym.make(env_id, perception=perception, **env_kwargs)
+    cache = worker_cache()
+    env = cache.env(env_id, perception, env_kwargs)
     if "torch" in sys.modules:  # a learned perception: share the cores between the workers, don't oversubscribe
         sys.modules["torch"].set_num_threads(threads)
-    policy = make_policy(policy_name, control_hz=env.unwrapped.control_hz)
+    policy = cache.policy(policy_name, env.unwrapped.control_hz)
     try:
         return [run_episode(env, policy, s) for s in seeds]
-    finally:
-        env.close()
+    except BaseException:
+        cache.discard(env)
+        raise
 
 
 def _worker_context() -> multiprocessing.context.BaseContext:
@@ -148,6 +228,22 @@ def _policy_from_entry_point(entry_point: str, control_hz: float) -> Policy:
     return policy
 
 
+@dataclass(frozen=True)
+class Cell:
+    """One evaluation: :func:`evaluate`'s arguments less the workers' (a benchmark table's cell)."""
+
+    env_id: str
+    policy: str | Policy
+    episodes: int
+    seed: int = 0
+    perception: Any = "none"
+    env_kwargs: dict | None = None
+
+    @property
+    def seeds(self) -> list[int]:
+        return list(range(self.seed, self.seed + self.episodes))
+
+
 def evaluate(
     env_id: str,
     policy: str | Policy,
@@ -172,56 +268,97 @@ def evaluate(
     (``"HOST:6379"``, or ``"auto"``), or on the instance this process already joined.
     Both give the same records for the same seeds, apart from :data:`TIMING_FIELDS`.
     """
-    if episodes < 1:
-        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    cell = Cell(env_id, policy, episodes, seed, perception, env_kwargs)
+    return evaluate_cells([cell], workers, progress, threads, backend, address)[0]
+
+
+def evaluate_cells(
+    cells: list[Cell],
+    workers: int = 1,
+    progress: Callable[[int], None] | None = None,
+    threads: int | None = None,
+    backend: str = "process",
+    address: str | None = None,
+) -> list[list[EpisodeResult]]:
+    """Every cell's episodes (a list per cell, in seed order), as :func:`evaluate` gives each, on one pool of
+    ``workers`` processes for all of them: one episode a job, so a worker goes on to the next cell's episodes
+    while another finishes this cell's, and each worker keeps its envs and models between jobs
+    (:class:`WorkerCache`). With one worker the cells run here, sharing the models the same way. On Ray, the
+    cells run one after another in one Ray session. The records are those of each cell run alone, whatever the
+    number of workers.
+    """
+    for c in cells:
+        if c.episodes < 1:
+            raise ValueError(f"episodes must be >= 1, got {c.episodes}")
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; expected one of {BACKENDS}")
     if address is not None and backend != "ray":
         raise ValueError(f"address {address!r} is for the ray backend, not {backend!r}")
-    env_kwargs = env_kwargs or {}
-    seeds = list(range(seed, seed + episodes))
-    if isinstance(policy, str):
-        make_policy(policy)  # fail fast on a bad name
-    elif workers != 1 or backend != "process":
-        raise ValueError(f"a Policy object ({policy!r}) runs in this process only: pass workers=1 with the process "
-                         f"backend (not workers={workers}, backend={backend!r}), or a registered policy name or a "
-                         "'module:factory' entry point")
+    checked: set[str] = set()
+    for c in cells:
+        if isinstance(c.policy, str):
+            if c.policy not in checked:
+                make_policy(c.policy)  # fail fast on a bad name
+                checked.add(c.policy)
+        elif workers != 1 or backend != "process":
+            raise ValueError(f"a Policy object ({c.policy!r}) runs in this process only: pass workers=1 with the "
+                             f"process backend (not workers={workers}, backend={backend!r}), or a registered policy "
+                             "name or a 'module:factory' entry point")
     if backend == "ray":
-        from .ray_backend import run_on_ray  # ray only when asked for
+        from .ray_backend import ray_session, run_on_ray  # ray only when asked for
 
-        jobs = [(env_id, policy, perception, env_kwargs, [s], threads or 1) for s in seeds]  # a task per episode
-        return sorted(run_on_ray(run_chunk, jobs, workers, address, progress), key=lambda r: r.seed)
+        with ray_session(workers, address):
+            out = []
+            for c in cells:  # a task per episode
+                jobs = [(c.env_id, c.policy, c.perception, c.env_kwargs or {}, [s], threads or 1) for s in c.seeds]
+                out.append(sorted(run_on_ray(run_chunk, jobs, workers, address, progress), key=lambda r: r.seed))
+            return out
     if workers == 1:
-        env = gym.make(env_id, perception=perception, **env_kwargs)
-        pol = make_policy(policy, control_hz=env.unwrapped.control_hz) if isinstance(policy, str) else policy
-        if threads is not None and "torch" in sys.modules:
-            sys.modules["torch"].set_num_threads(threads)
-        results = []
-        try:
-            for s in seeds:
-                results.append(run_episode(env, pol, s))
-                if progress:
-                    progress(1)
-        finally:
-            env.close()
-        return results
-    chunks = [seeds[i::workers] for i in range(workers) if seeds[i::workers]]
-    results = []
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=_worker_context())
+        return _evaluate_here(cells, progress, threads)
+    threads = threads or max(1, (os.cpu_count() or 1) // workers)
+    jobs = [(i, (c.env_id, c.policy, c.perception, c.env_kwargs or {}, [s], threads))
+            for i, c in enumerate(cells) for s in c.seeds]
+    results: list[list[EpisodeResult]] = [[] for _ in cells]
+    pool = ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=_worker_context())
     try:
-        threads = threads or max(1, (os.cpu_count() or 1) // workers)
-        jobs = [(env_id, policy, perception, env_kwargs, c, threads) for c in chunks]
-        for chunk in pool.map(run_chunk, jobs):
-            results.extend(chunk)
-            if progress:
-                progress(len(chunk))
+        cell_of = {pool.submit(run_chunk, job): i for i, job in jobs}
+        pending = set(cell_of)
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for future in done:
+                chunk = future.result()
+                results[cell_of[future]].extend(chunk)
+                if progress:
+                    progress(len(chunk))
     except BaseException:  # Ctrl-C, SIGTERM (pourit raises KeyboardInterrupt for it), a failed episode
         stop_pool(pool)
         raise
     pool.shutdown()
-    return sorted(results, key=lambda r: r.seed)
+    return [sorted(cell, key=lambda r: r.seed) for cell in results]
+
+
+def _evaluate_here(cells: list[Cell], progress: Callable[[int], None] | None, threads: int | None
+                   ) -> list[list[EpisodeResult]]:
+    """The cells in this process, one env each (closed after), the models shared between them."""
+    cache = WorkerCache(max_envs=1)
+    out = []
+    try:
+        for c in cells:
+            env = cache.env(c.env_id, c.perception, c.env_kwargs)
+            pol = cache.policy(c.policy, env.unwrapped.control_hz) if isinstance(c.policy, str) else c.policy
+            if threads is not None and "torch" in sys.modules:
+                sys.modules["torch"].set_num_threads(threads)
+            results = []
+            for s in c.seeds:
+                results.append(run_episode(env, pol, s))
+                if progress:
+                    progress(1)
+            out.append(results)
+    finally:
+        cache.close()
+    return out
 
 
 def stop_pool(pool: ProcessPoolExecutor, grace_s: float = 5.0) -> None:

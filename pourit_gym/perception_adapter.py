@@ -26,14 +26,15 @@ a start at the source's lip, extent).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import contextlib
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from perception.factory import make_perception
-from perception.geometry.confidence import reading_confidence
+from perception.geometry.confidence import ReadingCalibration, reading_calibration, reading_confidence
 from perception.geometry.lifting import liquid_to_target_distance
 from perception.registry import MODELS, check_key
 
@@ -101,8 +102,10 @@ class TrueDistancePerception:
 
 
 class _MaskPerception:
+    calibration: ReadingCalibration = reading_calibration
+
     def reset(self) -> None:
-        pass
+        self._previous: np.ndarray | None = None  # the last step's valid offset (temporal consistency)
 
     def mask(self, frame: Frame, camera: Camera, source: PoseEstimate, target: PoseEstimate
              ) -> tuple[np.ndarray, Any]:
@@ -115,6 +118,10 @@ class _MaskPerception:
         confidence = 0.0
         if valid:
             confidence = reading_confidence(stream, estimated_mouth_center(target), estimated_mouth_center(source))
+            score = getattr(prediction, "score", None)
+            confidence *= self.calibration.score_factor(None if score is None else float(score))
+            confidence *= self.calibration.temporal_factor(offset, getattr(self, "_previous", None))
+        self._previous = np.asarray(offset, dtype=np.float64) if valid else None
         return Perceived(mask, prediction, np.asarray(offset, dtype=np.float64), bool(valid), confidence)
 
 
@@ -137,6 +144,7 @@ class ModelPerception(_MaskPerception):
         self.name = name or type(model).__name__
 
     def reset(self) -> None:
+        super().reset()
         if callable(getattr(self.model, "reset", None)):
             self.model.reset()  # stateful perception (e.g. optical flow's previous frame)
 
@@ -165,5 +173,32 @@ def make_perception_adapter(perception: Any) -> Adapter:
             return OraclePerception()
         if perception == "true-distance":
             return TrueDistancePerception()
-        return ModelPerception(make_perception(perception), perception)  # torch only for a learned model
+        return ModelPerception(_model(perception), perception)  # torch only for a learned model
     return ModelPerception(perception)
+
+
+_shared_models: dict[str, Any] | None = None  # while share_models() is on: the models envs take by key
+
+
+@contextlib.contextmanager
+def share_models(models: dict[str, Any]) -> Iterator[dict[str, Any]]:
+    """Envs made in the block with a model by name (``"pourit"``, ``"flow"``, …) take it from ``models``, which
+    gets any model not in it yet, loaded once: one copy of each model for many envs, as an evaluation worker
+    running a table's cells wants (:class:`policies.evaluate.WorkerCache`). The envs then share the model object,
+    so they must not step episodes at the same time (every ``reset`` resets its state); by default (outside the
+    block) each env loads its own."""
+    global _shared_models
+    previous, _shared_models = _shared_models, models
+    try:
+        yield models
+    finally:
+        _shared_models = previous
+
+
+def _model(name: str) -> Any:
+    """The model of key ``name``: from the models :func:`share_models` shares, else a fresh one."""
+    if _shared_models is None:
+        return make_perception(name)
+    if name not in _shared_models:
+        _shared_models[name] = make_perception(name)
+    return _shared_models[name]
