@@ -233,8 +233,10 @@ def cmd_collect(args: argparse.Namespace) -> int:
 
     kw = dict(
         seed=args.seed, tap_fraction=args.tap_fraction, frames_per_episode=args.frames_per_episode,
-        min_liquid_pixels=args.min_liquid_pixels, hard_negatives_per_episode=args.hard_negatives,
+        min_liquid_pixels=args.min_liquid_pixels,
     )
+    if args.hard_negatives is not None:  # else the preset's: 3 for the full dataset, none for --small
+        kw["hard_negatives_per_episode"] = args.hard_negatives
     if args.scene is not None:
         from pourit_gym.scene_config import resolve_scene
 
@@ -449,9 +451,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tap-fraction", type=float, default=0.17, help="fraction of each split from tap scenes")
     p.add_argument("--frames-per-episode", type=int, default=6, help="pairs sampled per pouring episode")
     p.add_argument("--min-liquid-pixels", type=int, default=15, help="stream pixels for a frame to count as flowing")
-    p.add_argument("--hard-negatives", type=int, default=0, metavar="N",
+    p.add_argument("--hard-negatives", type=int, default=None, metavar="N",
                    help="per train pour: N tilted frames of the full run with no stream, each with its empty twin "
-                        "(label 0 both: the containers' contents are no cue); default 0: none")
+                        "(label 0 both; what the shipped PourIt!'s fifth round reads); default 3, none with --small")
     p.add_argument("--scene", default=None, metavar="NAME_OR_FILE",
                    help="the asset set for every split, in place of each split's own (train and test_seen: seen; "
                         "test_unseen: unseen; validation: validation): a shipped scene or a JSON scene file")

@@ -224,11 +224,30 @@ TABLES: dict[str, TableSpec] = {
     "pouring": TableSpec("pouring_success.json", _pouring_block),
     "pouring-failures": TableSpec("pouring_success.json", _pouring_failures_block),
     "pouring-paired": TableSpec("pouring_success.json", _pouring_paired_block),
+    "wrong-perception": TableSpec("wrong_perception.json", lambda d: _wrong_perception_block(d)),
     "sim-speed": TableSpec("sim_speed.json", _sim_speed_block),
     "loop-frames": TableSpec("loop_frames.json", _loop_frames_block),
     "loop-reliability": TableSpec("loop_frames.json", _loop_reliability_block),
     "reconstruction": TableSpec("reconstruction.json", _reconstruction_block),
 }
+
+
+# Tab. 3 on each test scene with seeds no earlier table used (the loop-perception round): one JSON per scene
+SCENE_TABLES = ("seen", "unseen", "novel_probe")
+for _scene in SCENE_TABLES:
+    _stem = "pouring-" + _scene.replace("_", "-")
+    TABLES[_stem] = TableSpec(f"pouring_{_scene}.json", _pouring_block)
+    TABLES[_stem + "-failures"] = TableSpec(f"pouring_{_scene}.json", _pouring_failures_block)
+    TABLES[_stem + "-paired"] = TableSpec(f"pouring_{_scene}.json", _pouring_paired_block)
+
+
+def _wrong_perception_block(data: dict) -> str:
+    from benchmarks.wrong_perception import markdown
+
+    n, seed = data["episodes"], data["seed"]
+    return (markdown(data) + f"\n\nSuccess rate %, {n} episodes a motion (seeds {seed}–{seed + n - 1}, the same for "
+            f"both rows), scene `{data['scene']}`; the difference is paired over all motions (Newcombe's interval, "
+            "McNemar's exact p). " + _provenance(data))
 
 
 def documents(root: Path = ROOT) -> list[Path]:

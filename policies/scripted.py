@@ -88,9 +88,11 @@ class PourerConfig:
     # jump are not followed
     onset_readings: int = 1  # consistent confident readings in a row before an onset miss tilts back
     consistency_gate: float = 0.03  # m: consecutive confident crossings farther apart are not one stream
-    hold_unconfirmed: bool = False  # a flow only perception has seen holds the tilt (no regulation up on it)
-    wrist_recent: float = 0.0  # s: perception alone tilts back for a miss only this soon after the wrist saw flow
-    refute_visual_start: bool = False  # an onset miss the wrist does not confirm in wrist_confirm_time is undone
+    hold_unconfirmed: bool = True  # a flow only perception has seen holds the tilt (no regulation up on it)
+    wrist_recent: float = 1.0  # s: perception alone tilts back for a miss only this soon after the wrist saw flow
+    refute_visual_start: bool = True  # an onset miss the wrist does not confirm in wrist_confirm_time is undone
+    dry_reading_limit: float = 1.0  # s of confident readings before the wrist saw any flow: beyond it,
+    # perception is wrong in this episode (a mask on a glass edge, a full source) and the servo pours blind
     # the corridor spans what the hidden physics and the pose stub's errors allow: a stream that clung lands below
     # the lip, and the estimated lip itself can be centimetres off along the pour (the source's size error)
     corridor_behind: float = 0.08  # m: a crossing farther behind the estimated lip (toward the source) is not liquid
@@ -278,6 +280,8 @@ class VisualServoPourer(PoseOnlyPourer):
         self._onset_miss = False  # this step's reading started the estimate on a stream landing outside the mouth
         self._last_crossing: np.ndarray | None = None  # the previous confident reading's crossing (x, y)
         self._visual_start: float | None = None  # when perception alone started the estimate (s), until the wrist
+        self._dry_seen = 0.0  # s of confident readings while the wrist had seen no flow
+        self.blind = False  # perception contradicted the wrist too long: no reading is followed in this episode
 
     def _weight(self, observation: ParsedObservation) -> float:
         """The reading's weight: perception's confidence, zero outside the physics corridor or when invalid."""
@@ -354,7 +358,12 @@ class VisualServoPourer(PoseOnlyPourer):
         return float(-cfg.corridor_behind <= along <= farthest + cfg.corridor_beyond and side <= cfg.corridor_side)
 
     def update_correction(self, observation: ParsedObservation) -> None:
-        weight = self._weight(observation)
+        weight = 0.0 if self.blind else self._weight(observation)
+        if weight >= self.config.confirm_confidence and not self.wrist_confirmed and self.phase != "stop":
+            self._dry_seen += self.control_dt
+            if self._dry_seen > self.config.dry_reading_limit:
+                self.visual_onset_refuted()
+                self.blind, weight = True, 0.0
         self._count_consistent(observation, weight)
         if self.wrist_confirmed:
             self._visual_start = None

@@ -14,13 +14,14 @@ not from time. Tap scenes (a faucet over the target, on / off, same seed) add
 variety. Each positive is kept together with its negative partner, so every
 split is exactly balanced and every pair survives into the final set.
 
-Hard negatives (train only, ``hard_negatives_per_episode`` per pour, 0 by default): a tilted
+Hard negatives (train only, ``hard_negatives_per_episode`` per pour, 3 by default, none in the small preset): a tilted
 frame of the *full* run with no liquid in the air — before the stream starts
 (full source) or after it stops (the target holds the liquid) — beside the empty
 run at the same instant, both labelled 0 and marked ``"hard_negative": true``.
 A positive shows the containers' contents as well as the stream, its twin
-neither; these pairs take that second cue for the label away (tried against the
-CAM's misplaced seeds, which it did not cure: README, Perception). They come last in the
+neither; these pairs take that second cue for the label away, and they are the frames a
+controller spends most of its time on — the shipped PourIt!'s fifth round reads them
+(docs/perception.md, "Perception on loop frames"). They come last in the
 manifest and from a generator of their own, so every other record and file is
 byte-identical to a dataset made without them (and training reads them only
 with the config key ``hard_negatives``).
@@ -95,7 +96,7 @@ class CollectConfig:
     frames_per_episode: int = 6
     frames_per_tap_episode: int = 4
     min_liquid_pixels: int = 15
-    hard_negatives_per_episode: int = 0  # off: tried, not adopted (README, Perception); pourit collect --hard-negatives
+    hard_negatives_per_episode: int = 3  # dry full-run frames per train pour (the shipped PourIt!'s round 5 reads them)
     scene: SceneConfig | None = None
     split_scenes: dict[str, SceneConfig] = field(default_factory=dict)
     splits: tuple[str, ...] = SPLITS
@@ -128,7 +129,7 @@ class CollectConfig:
     @classmethod
     def small(cls, **changes: Any) -> CollectConfig:
         """A tiny dataset (24/8/8/8 images: train, test_seen, test_unseen, validation) for tests and smoke runs."""
-        return cls(**{"sizes": dict(SMALL_SIZES), **changes})
+        return cls(**{"sizes": dict(SMALL_SIZES), "hard_negatives_per_episode": 0, **changes})
 
     def scene_for(self, split: str) -> SceneConfig:
         if split in self.split_scenes:

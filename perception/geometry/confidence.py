@@ -95,7 +95,7 @@ class ReadingCalibration:
     The defaults were chosen on the validation scene's loop frames only (docs/perception.md).
     """
 
-    score_floor: float = 0.0  # classifier probability where the score factor reaches 0 (0: no score factor)
+    score_floor: float = 0.5  # classifier probability where the score factor reaches 0 (0: no score factor)
     first_reading: float = 1.0  # factor of a reading without a consistent predecessor (1: no temporal factor)
     jump: float = 0.03  # m between consecutive readings' crossings
 

@@ -45,12 +45,11 @@ GROUPS: dict[str, tuple[str, ...]] = {
     "schedule": ("iterations", "warmup_iterations", "lr_warmup_iterations", "eval_every", "eval_images", "threads",
                  "device", "seed"),
     "losses": ("contrast_eps", "use_pos", "use_neg", "contrast_weight", "flip_equivariance"),
-    "augmentation": ("paired_batches", "shared_pair_augment", "colour_augment"),
+    "augmentation": ("paired_batches", "shared_pair_augment", "colour_augment", "hard_negatives"),
     "stage2": ("teacher_checkpoint", "pseudo_low", "pseudo_high", "par_colour_scale", "par_resolution",
                "student_init"),
     "selection": ("select",),
-    "experimental": ("scale_equivariance", "equivariance_scale", "erase_weight", "erase_start", "ema_decay",
-                     "hard_negatives"),
+    "experimental": ("scale_equivariance", "equivariance_scale", "erase_weight", "erase_start", "ema_decay"),
 }
 TOP_LEVEL = ("method",)  # the fields a grouped file states outside any group
 # a grouped file's other top-level keys: its parent, and a line saying what it is for (not a setting)

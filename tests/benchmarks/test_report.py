@@ -31,11 +31,11 @@ def test_every_table_is_shown_somewhere_and_every_block_names_a_table():
 def test_a_number_typed_into_a_table_is_caught(tmp_path):
     readme = tmp_path / "README.md"
     text = (ROOT / "README.md").read_text()
-    block = next(m for m in report.MARKER.finditer(text) if m["name"] == "pouring")
+    block = next(m for m in report.MARKER.finditer(text) if m["name"] == "pouring-seen")
     typed = re.sub(r"\d+\.\d", "99.9", block["body"], count=1)
     assert typed != block["body"]
     readme.write_text(text.replace(block["body"], typed))
-    assert report.stale_blocks([readme]) == [f"{readme}: table pouring"]
+    assert report.stale_blocks([readme]) == [f"{readme}: table pouring-seen"]
     readme.write_text(report.rendered(readme.read_text(), "README.md"))  # what the command does: render it again
     assert report.stale_blocks([readme]) == []
 

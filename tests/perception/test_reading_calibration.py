@@ -14,7 +14,7 @@ def test_the_score_factor_rises_from_the_floor_to_one():
     assert cal.score_factor(0.9975) == pytest.approx(np.sqrt(0.75))
     assert cal.score_factor(None) == 1.0  # a user's mask without a score is not discounted
     assert cal.score_factor(float("nan")) == 0.0
-    assert ReadingCalibration().score_factor(0.2) == 1.0  # floor 0: no score factor
+    assert ReadingCalibration(score_floor=0.0).score_factor(0.2) == 1.0  # floor 0: no score factor
 
 
 def test_a_reading_without_a_consistent_predecessor_is_discounted():

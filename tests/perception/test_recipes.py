@@ -102,7 +102,7 @@ def test_every_grouped_stage_config_is_the_flat_config_it_replaced():
 def test_every_field_is_in_one_group_and_no_shipped_stage_sets_an_experimental_one():
     listed = [k for keys in GROUPS.values() for k in keys] + list(TOP_LEVEL)
     assert sorted(listed) == sorted(f.name for f in dataclasses.fields(TrainConfig))
-    assert {"scale_equivariance", "erase_weight", "ema_decay", "hard_negatives"} <= set(GROUPS["experimental"])
+    assert {"scale_equivariance", "erase_weight", "ema_decay"} <= set(GROUPS["experimental"])
     for path in STAGE_CONFIGS.glob("*.json"):
         raw = json.loads(path.read_text())
         assert "experimental" not in raw and set(raw) <= {"extends", "description", *TOP_LEVEL, *GROUPS}, path.name
@@ -161,8 +161,8 @@ def test_every_learned_model_has_a_recipe_whose_last_stage_is_its_method_and_bac
         assert (final.config.method, final.config.backbone) == (MODELS[key].method, MODELS[key].backbone), key
     pourit = recipe_for("pourit")
     assert [s.name for s in pourit.stages] == ["stage1", "stage1_restart", "stage1_pick", "round1", "round2",
-                                               "round3", "round4"]
-    assert [s.seed_for(2) for s in pourit.stages if not s.pick] == [2, 5, 2, 2, 2, 2]
+                                               "round3", "round4", "round5"]
+    assert [s.seed_for(2) for s in pourit.stages if not s.pick] == [2, 5, 2, 2, 2, 2, 2]
     assert pourit.stage("stage1_pick").pick == ("stage1", "stage1_restart")
     warmups = {load_recipe(recipe_path(k)).stages[0] for k in learned_models() if k.endswith("-mitb0")}
     assert len(warmups) == 1 and next(iter(warmups)).stop_at == 1500  # one warm-up, shared by the four
@@ -180,7 +180,7 @@ def test_each_shipped_checkpoint_names_its_recipe_and_is_its_last_stage():
             shipped = dataclasses.replace(shipped, contrast_weight=final.contrast_weight)
         assert shipped == final, key
     assert json.loads(shipped_checkpoint("pourit").with_suffix(".json").read_text())["teacher_checkpoint"] == \
-        "runs/pourit_s0/round3/model.pt"
+        "runs/pourit_s0/round4/model.pt"
     with pytest.raises(ValueError, match="recipe_seed"):
         TrainConfig.from_dict({"method": "cam", "recipe": "cam", "recipe_seed": "zero"})
 

@@ -88,3 +88,19 @@ def test_a_miss_perception_alone_reports_long_after_the_wrist_saw_flow_does_not_
     tilt = pol.act(_aimed(short))[3]
     assert pol.sees_stream() and np.linalg.norm(pol.correction - short) < 0.01
     assert tilt >= 0.0 if wrist_recent else tilt < 0.0
+
+
+def test_a_perception_that_sees_a_stream_long_before_the_wrist_sees_flow_is_not_followed():
+    """A mask on a glass edge reports a confident stream from the approach on; past ``dry_reading_limit`` seconds
+    of that with no flow at the wrist, the servo forgets it and pours blind for the rest of the episode."""
+    for limit in (float("inf"), 1.0):
+        pol = VisualServoPourer(PourerConfig(dry_reading_limit=limit))
+        pol.act(_aimed(valid=False))  # (the model's landing is known from the second step on)
+        for _ in range(12):  # approach: the source still tilting, nothing flows
+            pol.act(_aimed(np.array([0.0, 0.06])))
+        assert pol.blind == (limit == 1.0)
+        pol.phase = "search"
+        pol.flow.watch()
+        for _ in range(6):
+            pol.act(_aimed(np.array([0.0, 0.06])))
+        assert pol.bias.initialized != pol.blind and pol.sees_stream() != pol.blind
