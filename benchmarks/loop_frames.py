@@ -1,6 +1,6 @@
 """Perception scored on the frames a controller sees: every step of pose-only pours, against the simulator's truth.
 
-    python -m benchmarks.loop_frames --pours 8 --json results/loop_frames.json
+    python -m benchmarks.loop_frames --pours 8 --seed 600 --json results/loop_frames.json
     python -m benchmarks.loop_frames --scenes validation --models oracle pourit --pours 4
 
 The segmentation splits hold mid-pour positives and their empty twins; a controller spends most of its time
