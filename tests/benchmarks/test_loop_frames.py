@@ -33,6 +33,7 @@ def test_metrics_on_hand_made_frames():
     m = score(frames, readings, confident=0.5)
     assert (m["dry_frames"], m["wet_frames"]) == (2, 2)
     assert m["false_stream_rate"] == 0.5 and m["coverage"] == 0.5
+    assert m["false_stream_rate_before_onset"] == 0.5 and m["false_stream_rate_after_pour"] is None  # all dry first
     assert m["confident_readings"] == 1 and m["far_rate"] == 1.0 and m["median_error_m"] == pytest.approx(0.03)
     by_bin = {tuple(r["bin"]): r["readings"] for r in m["reliability"]}
     assert by_bin[(0.7, 0.8)] == 1 and sum(by_bin.values()) == 1  # the false stream has no true crossing to miss
