@@ -304,7 +304,9 @@ class VisualServoPourer(PoseOnlyPourer):
         return self._trust_visual_onset and self._seen >= self.config.confirm_readings
 
     def visual_start_refuted(self) -> bool:
-        if not self.config.refute_visual_start or self._visual_start is None or self.wrist_confirmed or self.flow.flow_confirmed():
+        if not self.config.refute_visual_start or self._visual_start is None:
+            return False
+        if self.wrist_confirmed or self.flow.flow_confirmed():
             return False
         return self.time - self._visual_start >= self.config.wrist_confirm_time
 
