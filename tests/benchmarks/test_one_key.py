@@ -40,6 +40,7 @@ def test_env_segmentation_and_pouring_benchmarks_load_the_same_pourit_checkpoint
 
 
 @needs_pourit
+@pytest.mark.slow  # CI's 15-minute budget: run with --runslow
 def test_cli_evaluate_pours_the_episode_the_pouring_benchmark_pours(tmp_path, capsys):
     seed = 4
     assert main(["evaluate", "--perception", "pourit", "--motion", "static", "--episodes", "1", "--seed", str(seed),
@@ -117,6 +118,7 @@ def _user_package(tmp_path: Path) -> dict:
             "POLICY_MARKS": str(tmp_path / "marks")}
 
 
+@pytest.mark.slow  # CI's 15-minute budget: run with --runslow
 def test_a_policy_defined_outside_the_package_runs_with_two_workers(tmp_path):
     env = _user_package(tmp_path)
     out = tmp_path / "eps.jsonl"

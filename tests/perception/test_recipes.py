@@ -245,6 +245,7 @@ TINY = {"model": {"backbone": "cnn_s4", "third_stride": 1, "image_size": 48, "ro
                      "eval_images": 4, "threads": 1}}
 
 
+@pytest.mark.slow  # CI's 15-minute budget: run with --runslow
 def test_reproduce_runs_the_stages_then_skips_them_remakes_a_removed_one_and_resumes(small_dataset, tmp_path,
                                                                                       monkeypatch):
     (tmp_path / "stages").mkdir()

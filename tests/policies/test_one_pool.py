@@ -47,6 +47,7 @@ def _table_on_one_pool_and_cell_by_cell(monkeypatch, methods, motions, episodes,
     assert len({r["in_target"] for r in records}) > 1  # the episodes poured, and not alike
 
 
+@pytest.mark.slow  # CI's 15-minute budget: run with --runslow
 def test_one_pool_gives_the_records_of_each_cell_alone(monkeypatch):
     _table_on_one_pool_and_cell_by_cell(monkeypatch, ["pose-only", "true-distance"], ["static"], 2, SHORT)
 
