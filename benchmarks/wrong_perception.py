@@ -26,10 +26,12 @@ import numpy as np
 from benchmarks.machine import machine_description
 from perception.geometry.lifting import mouth_center
 from perception.io.output_files import check_writable, write_text_atomic
+from policies.observation import estimated_lip
 from policies.statistics import paired_comparison
 from pourit_gym.pose_stub import PoseEstimate
+from pourit_gym.registration import ENV_ID_BY_MOTION
 
-MOTIONS = {"static": "PourIt/PourStatic-v0", "linear": "PourIt/PourLinear-v0", "random": "PourIt/PourRandom-v0"}
+MOTIONS = ENV_ID_BY_MOTION  # target motion -> env id, as the pouring table's columns
 UNGUARDED = "benchmarks.wrong_perception:unguarded_servo"
 LABELS = {UNGUARDED: "servo without its guards"}
 
@@ -62,7 +64,7 @@ class PhantomStream:
         axes = np.asarray(source.rotation, float)
         if np.arccos(np.clip(axes[2, 1], -1.0, 1.0)) < self.from_tilt:  # upright enough: nothing drawn
             return mask.astype(bool)
-        lip = mouth_center(source.position, axes, source.size[0]) + axes[:, 0] * (source.size[1] / 2)
+        lip = estimated_lip(source.position, axes, source.size, 1.0)  # the mouth's lowest point, at the spout
         bottom = mouth_center(target.position, target.rotation, target.size[0])[2] - self.below_mouth
         if lip[2] <= bottom:
             return mask.astype(bool)
