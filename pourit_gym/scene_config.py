@@ -411,7 +411,10 @@ PRESETS: dict[str, SceneConfig] = {"seen": SEEN, "unseen": UNSEEN}
 # test splits (and has its own camera pose and jitter): every choice — the pourers' settings, perception's
 # weights and thresholds — is tuned there, never on "seen"/"unseen" (docs/evaluation.md). Use seeds of its own
 # (the README's are 1000–1029), since the hidden stream physics is drawn from the episode seed alone.
-SCENE_FILES: dict[str, Path] = {name: ASSETS / "scenes" / f"{name}.json" for name in ("validation", "novel_probe")}
+# "narrow" holds the seen liquids, sources and backgrounds with targets whose mouths are 4.7-5.4 cm wide inside (a
+# test scene); "narrow_validation" is the validation scene with other narrow targets, for tuning on them.
+SCENE_FILES: dict[str, Path] = {name: ASSETS / "scenes" / f"{name}.json"
+                                for name in ("validation", "novel_probe", "narrow", "narrow_validation")}
 SCENE_NAMES = tuple(PRESETS) + tuple(SCENE_FILES)
 
 _LIST_FIELDS = {

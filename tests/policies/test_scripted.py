@@ -145,13 +145,15 @@ class _FalseBlobs:
 
 
 def test_a_poor_perception_degrades_the_servo_to_the_open_loop_pourer():
-    """Blobs outside the physics corridor never move the aim: the servo pours as the pose-only pourer does."""
+    """Blobs outside the physics corridor never move the aim: the servo pours as it does with no readings at all
+    (the open-loop plan; it only waits longer than the pose-only pourer for readings before ramping up)."""
     from policies.evaluate import evaluate
 
-    blind = evaluate("PourIt/PourStatic-v0", "pose-only", episodes=2, seed=0)
+    blind = evaluate("PourIt/PourStatic-v0", VisualServoPourer(), episodes=2, seed=0)  # perception "none"
     fooled = evaluate("PourIt/PourStatic-v0", VisualServoPourer(), episodes=2, seed=0, perception=_FalseBlobs())
     for a, b in zip(blind, fooled):
-        assert b.success == a.success and abs(b.in_target - a.in_target) < 0.05 and abs(b.spilled - a.spilled) < 0.02
+        assert (b.success, b.steps) == (a.success, a.steps)
+        assert b.in_target == pytest.approx(a.in_target) and b.spilled == pytest.approx(a.spilled)
 
 
 def test_a_stream_only_perception_sees_is_refuted_by_the_wrist(monkeypatch):
@@ -224,3 +226,28 @@ def test_the_estimate_can_start_from_one_reading_and_refuses_a_bad_one():
     assert est.bias == pytest.approx([0.0, -0.01])
     with pytest.raises(ValueError, match="nan"):
         est.start(np.array([np.nan, 0.0]))
+
+
+def test_a_flow_that_starts_with_the_watch_is_confirmed_against_the_readings_before_it():
+    """The pre-tilt may reach the onset: liquid leaves as the search starts. The readings from before the watch
+    (the source at rest) are the baseline, so the wrist confirms that flow as soon as one that starts later."""
+    flow = WristFlowEstimator(window=5, dt=0.1)
+    rng = np.random.default_rng(2)
+    for _ in range(6):  # carried upright: nothing leaves
+        flow.update(1.0 + rng.normal(0, 0.003))
+    flow.watch()
+    confirmed = []
+    for k in range(1, 12):  # 5 % of the liquid a second, from the first reading of the watch on
+        flow.update(1.0 - 0.05 * k * 0.1 + rng.normal(0, 0.003))
+        confirmed.append(flow.flow_confirmed())
+    assert any(confirmed[:5])  # within 0.5 s (2.5 % poured)
+    blind = WristFlowEstimator(window=5, dt=0.1, prior=0)  # without them the flow is its own baseline
+    rng = np.random.default_rng(2)
+    for _ in range(6):
+        blind.update(1.0 + rng.normal(0, 0.003))
+    blind.watch()
+    late = []
+    for k in range(1, 12):
+        blind.update(1.0 - 0.05 * k * 0.1 + rng.normal(0, 0.003))
+        late.append(blind.flow_confirmed())
+    assert not any(late[:5])
