@@ -232,8 +232,8 @@ TABLES: dict[str, TableSpec] = {
 }
 
 
-# Tab. 3 on each test scene with seeds no earlier table used (the loop-perception round): one JSON per scene
-SCENE_TABLES = ("seen", "unseen", "novel_probe")
+# Tab. 3 on each test scene with seeds no earlier table used: one JSON per scene
+SCENE_TABLES = ("seen", "unseen", "novel_probe", "narrow")
 for _scene in SCENE_TABLES:
     _stem = "pouring-" + _scene.replace("_", "-")
     TABLES[_stem] = TableSpec(f"pouring_{_scene}.json", _pouring_block)

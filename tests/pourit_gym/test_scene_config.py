@@ -117,3 +117,23 @@ def test_the_novel_probe_scene_is_new_to_every_split():
         assert not {x.color for x in probe.liquids} & {x.color for x in other.liquids}
         assert not set(probe.backgrounds) & set(other.backgrounds)
         assert probe.camera != other.camera
+
+
+def test_the_narrow_scenes_hold_only_narrow_mouths_and_split_test_from_validation():
+    """``narrow`` is the seen scene with targets whose mouths are 4.7–5.4 cm wide inside (a test scene);
+    ``narrow_validation`` is the validation scene with other narrow targets: every setting for narrow mouths is
+    tuned there, so it shares no target with ``narrow`` and nothing else with the test scenes."""
+    from pourit_gym.scene_config import SCENE_NAMES, resolve_scene
+
+    assert {"narrow", "narrow_validation"} <= set(SCENE_NAMES)
+    narrow, val = resolve_scene("narrow"), resolve_scene("narrow_validation")
+    for scene in (narrow, val):
+        widths = [2 * t.mouth_radius for t in scene.targets]
+        assert len(widths) >= 4 and all(0.046 <= w <= 0.055 for w in widths), (scene.name, widths)
+        assert {t.material for t in scene.targets} == {"glass", "opaque"}
+    seen, validation = PRESETS["seen"], resolve_scene("validation")
+    for attr in ("liquids", "sources", "backgrounds"):
+        assert getattr(narrow, attr) == getattr(seen, attr) and getattr(val, attr) == getattr(validation, attr)
+    assert narrow.camera == seen.camera and val.camera == validation.camera
+    tested = narrow.targets + seen.targets + PRESETS["unseen"].targets
+    assert not {t.name for t in val.targets} & {t.name for t in tested}
