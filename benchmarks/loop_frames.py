@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.machine import machine_description
+from benchmarks.machine import command_line, machine_description
 from perception.geometry.lifting import liquid_to_target_distance
 from perception.io.output_files import check_writable, write_text_atomic
 from perception.metrics import ConfusionMeter
@@ -236,8 +235,7 @@ def main(argv: list[str] | None = None) -> dict:
         parser.error(str(exc))
     results: dict = {"pours": args.pours, "seed": args.seed, "confident": args.confident,
                      "machine": machine_description(),
-                     "command": "python -m benchmarks.loop_frames "
-                     + " ".join(argv if argv is not None else sys.argv[1:]),
+                     "command": command_line("benchmarks.loop_frames", argv),
                      "scenes": {}}
     for scene in args.scenes:
         frames = record(scene, args.pours, args.seed)

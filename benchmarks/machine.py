@@ -1,9 +1,11 @@
-"""The machine a benchmark ran on, in one line, for every table's JSON (and so for the README's tables)."""
+"""The machine a benchmark ran on and the command that ran it, each in one line, for every table's JSON (and so
+for the README's tables)."""
 
 from __future__ import annotations
 
 import os
 import platform
+import sys
 
 
 def machine_description() -> str:
@@ -18,3 +20,9 @@ def machine_description() -> str:
     except OSError:
         pass
     return f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.machine()}"
+
+
+def command_line(module: str, argv: list[str] | None = None) -> str:
+    """The command that re-runs this benchmark: ``python -m MODULE`` and its arguments (``argv``, or the process's
+    own when None)."""
+    return f"python -m {module} " + " ".join(argv if argv is not None else sys.argv[1:])

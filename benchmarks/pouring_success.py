@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import json
 import platform
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -29,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.machine import machine_description
+from benchmarks.machine import command_line, machine_description
 from perception.io.output_files import check_writable, write_text_atomic
 from perception.registry import MODELS, check_key, models_in
 from policies.evaluate import Cell, evaluate_cells, summarise, to_records
@@ -283,7 +282,7 @@ def main(argv: list[str] | None = None) -> dict:
     print(md)
     out = {"episodes": args.episodes, "seed": args.seed, "scene": args.scene, "motions": args.motions,
            "elapsed_s": elapsed, "workers": args.workers, "machine": machine_description(),
-           "command": "python -m benchmarks.pouring_success " + " ".join(argv if argv is not None else sys.argv[1:]),
+           "command": command_line("benchmarks.pouring_success", argv),
            "table": table, "paired": paired}
     if args.json:
         write_text_atomic(args.json, json.dumps(out, indent=2))

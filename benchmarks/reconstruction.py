@@ -22,12 +22,11 @@ from __future__ import annotations
 import argparse
 import json
 import platform
-import sys
 from pathlib import Path
 
 import numpy as np
 
-from benchmarks.machine import machine_description
+from benchmarks.machine import command_line, machine_description
 from perception.factory import make_perception
 from perception.geometry.lifting import liquid_to_target_distance
 from perception.io.output_files import write_text_atomic
@@ -158,7 +157,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     ok = a["point_median_mm"] <= TARGET_MM and a["distance_median_mm"] <= TARGET_MM
     print(f"target (a) ≤ {TARGET_MM:.0f} mm both: {'met' if ok else 'NOT met'}")
     if args.json:
-        command = "python -m benchmarks.reconstruction " + " ".join(argv if argv is not None else sys.argv[1:])
+        command = command_line("benchmarks.reconstruction", argv)
         write_text_atomic(args.json, json.dumps({"episodes": args.episodes, "seed": args.seed,
                                                  "machine": machine_description(), "command": command,
                                                  "rows": rows}, indent=2))

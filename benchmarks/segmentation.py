@@ -19,14 +19,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from benchmarks.machine import machine_description
+from benchmarks.machine import command_line, machine_description
 from benchmarks.report import segmentation_table
 from perception.data.datasets import LiquidSegmentationDataset
 from perception.data.format import read_image
@@ -126,8 +125,7 @@ def main(argv: list[str] | None = None) -> dict:
         check_writable(args.json, "--json")
     torch.set_num_threads(args.threads)
     results: dict = {"dataset": str(args.dataset), "machine": machine_description(), "threads": args.threads,
-                     "command": "python -m benchmarks.segmentation "
-                     + " ".join(argv if argv is not None else sys.argv[1:]),
+                     "command": command_line("benchmarks.segmentation", argv),
                      "splits": splits, "rows": {}}
     for name in args.methods:
         seg = make_segmenter(name, checkpoints)

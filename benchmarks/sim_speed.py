@@ -21,14 +21,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
 import gymnasium as gym
 
 import pourit_gym  # noqa: F401
-from benchmarks.machine import machine_description
+from benchmarks.machine import command_line, machine_description
 from perception.io.output_files import write_text_atomic
 from perception.registry import POURIT
 from policies import PoseOnlyPourer, PourerConfig
@@ -96,7 +95,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
             f"| ≥ {r['target']:.0f} | {'yes' if r['meets_target'] else 'NO'} |"
         )
     if args.json:
-        command = "python -m benchmarks.sim_speed " + " ".join(argv if argv is not None else sys.argv[1:])
+        command = command_line("benchmarks.sim_speed", argv)
         write_text_atomic(args.json, json.dumps({"motion": args.motion, "scene": args.scene, "episodes": args.episodes,
                                                  "seed": args.seed, "machine": machine_description(),
                                                  "command": command, "rows": rows}, indent=2))

@@ -17,13 +17,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from benchmarks.machine import machine_description
+from benchmarks.machine import command_line, machine_description
 from perception.geometry.lifting import mouth_center
 from perception.io.output_files import check_writable, write_text_atomic
 from policies.observation import estimated_lip
@@ -130,8 +129,7 @@ def main(argv: list[str] | None = None) -> dict:
             parser.error(str(exc))
     out = run(args.episodes, args.seed, args.scene, args.workers, tuple(args.policies))
     out.update({"episodes": args.episodes, "seed": args.seed, "scene": args.scene, "machine": machine_description(),
-                "command": "python -m benchmarks.wrong_perception "
-                + " ".join(argv if argv is not None else sys.argv[1:])})
+                "command": command_line("benchmarks.wrong_perception", argv)})
     print(markdown(out))
     if args.json:
         write_text_atomic(args.json, json.dumps(out, indent=2))
