@@ -498,17 +498,17 @@ def stream_physics_spec(value: Any, base: StreamPhysicsSpec, where: str) -> Stre
 def scene_from_dict(raw: dict, base_dir: Path | str = ".") -> SceneConfig:
     """Build a scene from plain data (the JSON file's content).
 
-    ``"extends"`` names a preset (default ``"seen"``); each list given replaces
-    the preset's list, and ``"add_liquids"``/``"add_sources"``/... append to it.
+    ``"extends"`` names a preset or a shipped scene file (default ``"seen"``); each list given replaces
+    the base's list, and ``"add_liquids"``/``"add_sources"``/... append to it.
     """
     base_dir = Path(base_dir)
     if not isinstance(raw, dict):
         raise ValueError(f"a scene must be a JSON object, got {type(raw).__name__}")
     raw = dict(raw)
     base_name = raw.pop("extends", "seen")
-    if not isinstance(base_name, str) or base_name not in PRESETS:
-        raise ValueError(f"scene 'extends' must be one of {sorted(PRESETS)}, got {base_name!r}")
-    base = PRESETS[base_name]
+    if not isinstance(base_name, str) or base_name not in SCENE_NAMES:
+        raise ValueError(f"scene 'extends' must be one of {sorted(SCENE_NAMES)}, got {base_name!r}")
+    base = PRESETS[base_name] if base_name in PRESETS else load_scene_file(SCENE_FILES[base_name])
     changes: dict[str, Any] = {"name": raw.pop("name", f"{base_name}+file")}
     _check_json_type("scene", "name", changes["name"], "str")
     for key, cls in _LIST_FIELDS.items():
