@@ -32,8 +32,7 @@ class WristFlowEstimator:
         self.fill, self.rate = 1.0, 0.0
         self.baseline: list[float] = []
         self.recent: deque[float] = deque(maxlen=2)
-        self.history: deque[float] = deque(maxlen=max(prior, 1))  # the last readings, for the next watch
-        self.prior = prior
+        self.history: deque[float] = deque(maxlen=prior)  # the last readings, for the next watch
 
     def flow_confirmed(self) -> bool:
         """Whether the readings since :meth:`watch` show liquid leaving (call once per update while watching)."""
@@ -49,7 +48,7 @@ class WristFlowEstimator:
     def watch(self) -> None:
         """Start a baseline: the last ``prior`` readings so far, and from now on every reading older than the
         last two, count as 'at rest'."""
-        self.baseline = list(self.history)[-self.prior:] if self.prior else []
+        self.baseline = list(self.history)
         self.recent = deque(maxlen=2)
 
     def update(self, reading: float) -> None:
