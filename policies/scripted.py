@@ -61,8 +61,7 @@ class PourerConfig:
     spill_tilt_back: float = 0.2  # rad/s: how fast the source tilts back while the stream would miss
     probe_flow: float = 0.04  # fraction/s held while aiming
     working_flow: float = 0.18  # fraction/s
-    probe_time: float = 0.8  # s at the probe flow before ramping up
-    probe_time_max: float = 2.5  # s: the servo ramps up by then, aimed or not
+    probe_time: float = 0.8  # s at the probe flow before ramping up (the servo too: it does not wait for readings)
     ramp_rate: float = 0.12  # fraction/s per s
     ramp_lead: float = 0.06  # fraction/s: how far the ramped setpoint may run ahead of the measured flow
     flow_gain: float = 1.5  # rad/s of tilt rate per fraction/s of flow error
@@ -91,7 +90,7 @@ class PourerConfig:
     hold_unconfirmed: bool = True  # a flow only perception has seen holds the tilt (no regulation up on it)
     wrist_recent: float = 1.0  # s: perception alone tilts back for a miss only this soon after the wrist saw flow
     refute_visual_start: bool = True  # an onset miss the wrist does not confirm in wrist_confirm_time is undone
-    dry_reading_limit: float = 1.0  # s of confident readings before the wrist saw any flow: beyond it,
+    dry_reading_limit: float = 0.5  # s of confident readings before the wrist saw any flow: beyond it,
     # perception is wrong in this episode (a mask on a glass edge, a full source) and the servo pours blind
     # the corridor spans what the hidden physics and the pose stub's errors allow: a stream that clung lands below
     # the lip, and the estimated lip itself can be centimetres off along the pour (the source's size error)
@@ -140,7 +139,11 @@ class PoseOnlyPourer:
         """Pose-only: the model is trusted as it is."""
 
     def aimed(self) -> bool:
-        """Whether the plan may leave the probe flow (the servo waits for its bias estimate)."""
+        """Whether the plan may leave the probe flow: the wrist has seen it (a flow only perception has seen may be
+        a false stream) for ``probe_time``. The servo does not wait longer for its first readings: the probe flow is
+        a trickle that perception often cannot see (nor can the true particles' distance: too few in flight), and
+        where it lands outside the mouth it spills while the servo waits — on validation (seeds 1000–1029, PourIt!)
+        waiting up to 2.5 s for an estimate made pours fail that the pose-only pourer got right."""
         return self.wrist_confirmed and self.phase_time >= self.config.probe_time
 
     def sees_stream(self) -> bool:
@@ -399,11 +402,3 @@ class VisualServoPourer(PoseOnlyPourer):
         """Aim where the estimate says the stream lands."""
         if self.bias.initialized:
             self.correction = self.bias.bias.copy()
-
-    def aimed(self) -> bool:
-        cfg = self.config
-        if not self.wrist_confirmed:
-            return False  # a flow only perception has seen may be a false stream: no ramp on it
-        if self.phase_time >= cfg.probe_time_max:
-            return True  # readings are late or absent: carry on as the open-loop plan
-        return self.phase_time >= cfg.probe_time and self.bias.initialized

@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from policies import PourerConfig, VisualServoPourer
+from policies import PoseOnlyPourer, PourerConfig, VisualServoPourer
 from policies.observation import ParsedObservation
 from tests.policies.test_scripted import _obs
 
@@ -104,3 +104,24 @@ def test_a_perception_that_sees_a_stream_long_before_the_wrist_sees_flow_is_not_
         for _ in range(6):
             pol.act(_aimed(np.array([0.0, 0.06])))
         assert pol.bias.initialized != pol.blind and pol.sees_stream() != pol.blind
+
+
+def test_without_readings_the_servo_pours_as_the_pose_only_pourer_does():
+    """A perception that sees nothing (a trickle it cannot make out) leaves the servo the pose-only pourer, step
+    for step: it ramps to the working flow when the pose-only pourer does, not after waiting at the probe flow
+    for readings, where a trickle landing outside the mouth spills unseen."""
+    pourers = [PoseOnlyPourer(), VisualServoPourer()]
+    for pol in pourers:
+        pol.phase = "search"  # arrived at the pouring point
+        pol.flow.watch()
+    rng = np.random.default_rng(0)
+    fill, phases, actions = 0.9, [[], []], [[], []]
+    for k in range(40):
+        if k >= 6:  # the flow starts: 4 % of the liquid a second, the probe flow
+            fill -= 0.04 * pourers[0].control_dt
+        obs = dataclasses.replace(_aimed(valid=False), fill=fill + float(rng.normal(0.0, 0.002)))
+        for i, pol in enumerate(pourers):
+            actions[i].append(pol.act(obs))
+            phases[i].append(pol.phase)
+    assert "pour" in phases[0] and phases[1] == phases[0]
+    np.testing.assert_array_equal(np.stack(actions[1]), np.stack(actions[0]))
