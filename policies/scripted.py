@@ -90,8 +90,9 @@ class PourerConfig:
     hold_unconfirmed: bool = True  # a flow only perception has seen holds the tilt (no regulation up on it)
     wrist_recent: float = 1.0  # s: perception alone tilts back for a miss only this soon after the wrist saw flow
     refute_visual_start: bool = True  # an onset miss the wrist does not confirm in wrist_confirm_time is undone
-    dry_reading_limit: float = 0.5  # s of confident readings before the wrist saw any flow: beyond it,
-    # perception is wrong in this episode (a mask on a glass edge, a full source) and the servo pours blind
+    dry_reading_limit: float = 0.5  # s of confident readings in the approach and search, before the wrist saw any
+    # flow: beyond it, perception is wrong in this episode (a mask on a glass edge, a full source) and the servo
+    # pours blind
     # the corridor spans what the hidden physics and the pose stub's errors allow: a stream that clung lands below
     # the lip, and the estimated lip itself can be centimetres off along the pour (the source's size error)
     corridor_behind: float = 0.08  # m: a crossing farther behind the estimated lip (toward the source) is not liquid
@@ -364,7 +365,10 @@ class VisualServoPourer(PoseOnlyPourer):
 
     def update_correction(self, observation: ParsedObservation) -> None:
         weight = 0.0 if self.blind else self._weight(observation)
-        if weight >= self.config.confirm_confidence and not self.wrist_confirmed and self.phase != "stop":
+        # (before the onset only: once perception confirmed a flow the wrist has not seen, wrist_confirm_time
+        # refutes it or the wrist confirms it; a trickle the wrist is slow to see must not blind true readings)
+        dry = weight >= self.config.confirm_confidence and not self.wrist_confirmed
+        if dry and self.phase in ("approach", "search"):
             self._dry_seen += self.control_dt
             if self._dry_seen > self.config.dry_reading_limit:
                 self.visual_onset_refuted()

@@ -125,3 +125,18 @@ def test_without_readings_the_servo_pours_as_the_pose_only_pourer_does():
             phases[i].append(pol.phase)
     assert "pour" in phases[0] and phases[1] == phases[0]
     np.testing.assert_array_equal(np.stack(actions[1]), np.stack(actions[0]))
+
+
+def test_readings_of_a_flow_perception_confirmed_do_not_count_as_dry():
+    """The dry-reading limit is for streams seen before any onset (the approach, the search): once perception has
+    confirmed a flow, the wrist confirms it or refutes it within ``wrist_confirm_time``; a trickle the wrist is
+    slow to see must not blind the servo to readings that are true."""
+    pol, _ = _at_the_pouring_point()
+    inside = np.zeros(2)  # where the model says: inside the mouth
+    pol.act(_aimed(inside))
+    pol.act(_aimed(inside))
+    assert pol.phase == "probe" and not pol.wrist_confirmed  # perception confirmed the flow, the wrist not yet
+    for _ in range(int(round(0.8 / pol.control_dt))):  # past dry_reading_limit, within wrist_confirm_time
+        pol.act(_aimed(inside))
+    assert pol.config.dry_reading_limit < 0.8 < pol.config.wrist_confirm_time
+    assert not pol.blind and pol.bias.initialized
