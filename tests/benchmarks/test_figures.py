@@ -36,3 +36,16 @@ def test_the_figure_is_drawn_from_the_json(tmp_path):
 def test_a_missing_json_is_one_line(tmp_path, capsys):
     assert figures.main(["--json", str(tmp_path / "none.json")]) == 2
     assert len(capsys.readouterr().err.strip().splitlines()) == 1
+
+
+def test_several_tables_stack_into_one_figure(tmp_path):
+    pytest.importorskip("matplotlib")
+    paths = [tmp_path / f"{name}.json" for name in ("a", "b")]
+    for path in paths:
+        path.write_text(json.dumps(_data()))
+    out = tmp_path / "both.png"
+    assert figures.main(["--json", *map(str, paths), "--out", str(out)]) == 0
+    assert figures.main(["--json", str(paths[0]), "--out", str(tmp_path / "one.png")]) == 0
+    from matplotlib.image import imread
+
+    assert imread(out).shape[0] > 1.6 * imread(tmp_path / "one.png").shape[0]  # two tables, one above the other
