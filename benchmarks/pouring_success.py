@@ -235,6 +235,9 @@ def main(argv: list[str] | None = None) -> dict:
                         help="the asset set episodes are drawn from: a shipped scene's name (seen, unseen, "
                              "validation, novel_probe — tune on validation with seeds of its own, e.g. --seed 1000) "
                              "or a JSON scene file")
+    parser.add_argument("--perception-hz", type=float, default=None, metavar="HZ",
+                        help="the camera's rate (default: the control rate, a frame every step; 5 halves the cost "
+                             "of a row that reads images and slows the servo's corrections)")
     parser.add_argument("--workers", type=int, default=2, help="worker processes (one simulator each)")
     parser.add_argument("--threads", type=int, default=None,
                         help="torch threads per worker for learned perception (default: cores / workers)")
@@ -254,9 +257,16 @@ def main(argv: list[str] | None = None) -> dict:
                 raise ValueError(f"{flag} must be >= {least}, got {value}")
         check_methods(args.methods)
         resolve_scene(args.scene)  # a bad file fails now, not in every worker
+        if args.perception_hz is not None:
+            from pourit_gym.control import DEFAULT_CONTROL_HZ, perception_period
+
+            perception_period(DEFAULT_CONTROL_HZ, args.perception_hz)
     except ValueError as exc:
         parser.error(str(exc))
-    env_kwargs = {"scene": args.scene} if args.scene != "seen" else None
+    env_kwargs = {"scene": args.scene} if args.scene != "seen" else {}
+    if args.perception_hz is not None:
+        env_kwargs["perception_hz"] = args.perception_hz
+    env_kwargs = env_kwargs or None
     try:  # an unwritable output fails now, not after the table has run
         for flag, path in (("--json", args.json), ("--episodes-out", args.episodes_out)):
             if path is not None:
@@ -277,10 +287,13 @@ def main(argv: list[str] | None = None) -> dict:
         md += "\n\nPaired differences (points, all motions) [95 % interval], McNemar's exact p:\n\n"
         md += paired_table(paired)
     md += f"\n\nscene: {args.scene}"
+    if args.perception_hz is not None:
+        md += f", camera at {args.perception_hz:g} Hz"
     md += f"\n\n{elapsed / 60:.1f} min on {platform.machine()} ({platform.processor() or platform.platform()}), " \
           f"{args.workers} worker(s)"
     print(md)
     out = {"episodes": args.episodes, "seed": args.seed, "scene": args.scene, "motions": args.motions,
+           "perception_hz": args.perception_hz,  # None: the control rate
            "elapsed_s": elapsed, "workers": args.workers, "machine": machine_description(),
            "command": command_line("benchmarks.pouring_success", argv),
            "table": table, "paired": paired}

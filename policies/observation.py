@@ -28,12 +28,14 @@ class ParsedObservation:
     distance: np.ndarray  # perceived (dx, dy) of the stream's crossing from the estimated target mouth
     distance_valid: bool
     distance_confidence: float  # how far perception trusts that reading, in [0, 1]
+    distance_age: float = 0.0  # s since the camera frame behind the reading (0: a new frame this step)
 
     @classmethod
     def parse(cls, obs: dict[str, np.ndarray]) -> ParsedObservation:
         sp, tp = np.asarray(obs["source_pose"], float), np.asarray(obs["target_pose"], float)
         ld = np.asarray(obs["liquid_distance"], float)
         confidence = float(np.asarray(obs.get("distance_confidence", [1.0 if ld[2] > 0.5 else 0.0]))[0])
+        age = float(np.asarray(obs.get("distance_age", [0.0]))[0])  # without it: a new reading every step
         return cls(
             ee=np.asarray(obs["ee_position"], float),
             tilt=float(obs["tilt"][0]),
@@ -49,6 +51,7 @@ class ParsedObservation:
             distance=ld[:2],
             distance_valid=bool(ld[2] > 0.5),
             distance_confidence=confidence,
+            distance_age=age,
         )
 
     @property

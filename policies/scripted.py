@@ -271,7 +271,8 @@ class VisualServoPourer(PoseOnlyPourer):
     outside it is a false blob, not a miss. Before any estimate exists, the first
     confident reading of a stream landing outside the mouth starts it and tilts
     back at once (:meth:`_starts_on_onset_miss`). Without readings the servo is
-    the pose-only pourer.
+    the pose-only pourer. Each camera frame's reading counts once: between
+    frames (``distance_age`` > 0) the observation repeats it, and it is skipped.
     """
 
     def reset(self) -> None:
@@ -285,6 +286,7 @@ class VisualServoPourer(PoseOnlyPourer):
         self._last_crossing: np.ndarray | None = None  # the previous confident reading's crossing (x, y)
         self._visual_start: float | None = None  # when perception alone started the estimate (s), until the wrist
         self._dry_seen = 0.0  # s of confident readings while the wrist had seen no flow
+        self._steps_since_reading = 1  # control steps since the previous new reading came
         self.blind = False  # perception contradicted the wrist too long: no reading is followed in this episode
 
     def _weight(self, observation: ParsedObservation) -> float:
@@ -364,12 +366,19 @@ class VisualServoPourer(PoseOnlyPourer):
         return float(-cfg.corridor_behind <= along <= farthest + cfg.corridor_beyond and side <= cfg.corridor_side)
 
     def update_correction(self, observation: ParsedObservation) -> None:
+        if observation.distance_age > 0.5 * self.control_dt:
+            # between camera frames the observation repeats the last frame's reading: it was counted when it came
+            self._onset_miss = False
+            self._steps_since_reading += 1
+            return
+        # the time this reading stands for: the steps since the previous one (the camera's period)
+        since, self._steps_since_reading = self._steps_since_reading * self.control_dt, 1
         weight = 0.0 if self.blind else self._weight(observation)
         # (before the onset only: once perception confirmed a flow the wrist has not seen, wrist_confirm_time
         # refutes it or the wrist confirms it; a trickle the wrist is slow to see must not blind true readings)
         dry = weight >= self.config.confirm_confidence and not self.wrist_confirmed
         if dry and self.phase in ("approach", "search"):
-            self._dry_seen += self.control_dt
+            self._dry_seen += since
             if self._dry_seen > self.config.dry_reading_limit:
                 self.visual_onset_refuted()
                 self.blind, weight = True, 0.0

@@ -16,6 +16,18 @@ WORKSPACE_LOW = np.array([0.3, -0.35, TABLE_HEIGHT + 0.1])
 WORKSPACE_HIGH = np.array([0.8, 0.45, 0.6])
 DEFAULT_CONTROL_HZ = 10.0  # the paper's closed-loop rate
 DEFAULT_PHYSICS_HZ = 120.0
+def perception_period(control_hz: float, perception_hz: float) -> int:
+    """Control steps per camera frame: ``control_hz / perception_hz``, which must be a whole number >= 1."""
+    for name, value in (("control_hz", control_hz), ("perception_hz", perception_hz)):
+        if not (isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+                and np.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be a positive finite number (Hz), got {value!r}")
+    ratio = float(control_hz) / float(perception_hz)
+    period = int(round(ratio))
+    if period < 1 or abs(ratio - period) > 1e-6:
+        raise ValueError(f"perception_hz must divide control_hz ({control_hz!r} Hz) a whole number of times "
+                         f"(a frame every 1, 2, 3, ... control steps), got {perception_hz!r}")
+    return period
 
 
 def check_action(action) -> np.ndarray:

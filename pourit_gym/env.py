@@ -24,7 +24,14 @@ from perception.geometry.lifting import liquid_to_target_distance, mouth_center
 from . import task
 from .bullet import Bullet
 from .camera import Camera
-from .control import DEFAULT_CONTROL_HZ, DEFAULT_PHYSICS_HZ, TABLE_HEIGHT, check_action, integrate_action
+from .control import (
+    DEFAULT_CONTROL_HZ,
+    DEFAULT_PHYSICS_HZ,
+    TABLE_HEIGHT,
+    check_action,
+    integrate_action,
+    perception_period,
+)
 from .episode import Episode, EpisodeSampler, check_reset_options
 from .liquid import Liquid, TargetGeometry
 from .liquid_distance import PlanarOffset
@@ -99,7 +106,12 @@ class PourEnv(gym.Env):
       estimated mouth centre (:mod:`pourit_gym.liquid_distance`); zeros with
       ``valid = 0`` when there is no stream or no perception;
     * ``distance_confidence`` (1,) in [0, 1]: how far perception trusts that
-      reading (:mod:`perception.geometry.confidence`); 0 when it is not valid.
+      reading (:mod:`perception.geometry.confidence`); 0 when it is not valid;
+    * ``distance_age`` (1,) s: how old the camera frame behind those two is: 0
+      when the camera runs at the control rate (the default); with a slower
+      ``perception_hz`` the observation repeats the last frame's reading between
+      frames, its age growing by a control step each step, so a policy counts
+      each reading once.
 
     ## Rewards
     ``10 · (Δin_target − 2 · Δspilled)`` per step, in fractions of the initial
@@ -145,6 +157,11 @@ class PourEnv(gym.Env):
     * ``pose_noise``: a :class:`~pourit_gym.pose_stub.PoseNoise`.
     * ``n_units``: number of liquid particles (units of volume); ``control_hz``,
       ``physics_hz``.
+    * ``perception_hz``: the camera's rate (a frame, and perception's reading of
+      it, every ``control_hz / perception_hz`` control steps: a whole number);
+      default ``None``, the control rate: a frame every step, as in the paper's
+      10 Hz loop. 5 Hz halves the cost of a step with an image but slows the
+      servo's corrections (docs/controller.md).
     * ``stream_physics``: the ranges of the hidden stream physics (a
       :class:`~pourit_gym.scene_config.StreamPhysicsSpec`, a dict of its fields, or
       ``"off"`` for the idealised stream); default: the scene's.
@@ -166,7 +183,9 @@ class PourEnv(gym.Env):
       observation carries ``distance_confidence``. Perception keys renamed to one
       key per model (``"pourit"`` is now the shipped two-stage CNN, which was
       ``"pourit_st"``; the paper's MiT-B0 recipe is ``"pourit-mitb0"``); a removed
-      key fails naming its replacement. Episodes are unchanged.
+      key fails naming its replacement. Episodes are unchanged. Since 2026-12-18
+      the camera's rate is ``perception_hz`` (the control rate by default, as
+      before) and the observation carries ``distance_age``.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -181,6 +200,7 @@ class PourEnv(gym.Env):
         n_units: int = 600,
         control_hz: float = DEFAULT_CONTROL_HZ,
         physics_hz: float = DEFAULT_PHYSICS_HZ,
+        perception_hz: float | None = None,
         stream_physics: StreamPhysicsSpec | dict | str | None = None,
         target_motion: TargetMotionSpec | dict | None = None,
     ) -> None:
@@ -200,6 +220,9 @@ class PourEnv(gym.Env):
         if not control_hz < physics_hz <= 2000.0:
             raise ValueError(f"physics_hz must satisfy control_hz ({control_hz!r}) < physics_hz <= 2000, "
                              f"got {physics_hz!r}")
+        if perception_hz is None:
+            perception_hz = control_hz
+        self.perception_every = perception_period(control_hz, perception_hz)  # control steps per frame
         if pose_noise is not None and not isinstance(pose_noise, PoseNoise):
             raise ValueError(f"pose_noise must be a pourit_gym.pose_stub.PoseNoise or None, got {pose_noise!r}")
         self.perception = make_perception_adapter(perception)  # torch only when a learned model is asked for
@@ -208,11 +231,13 @@ class PourEnv(gym.Env):
         # what a copy or an unpickled env is rebuilt from (the scene as resolved: a file may not travel with it)
         self._init_kwargs: dict[str, Any] = dict(
             motion=motion, scene=self.scene, perception=perception, render_mode=render_mode, pose_noise=pose_noise,
-            n_units=n_units, control_hz=control_hz, physics_hz=physics_hz)
+            n_units=n_units, control_hz=control_hz, physics_hz=physics_hz,
+            perception_hz=perception_hz)
         self.render_mode = render_mode
         self.n_units = n_units
         self.control_hz = float(control_hz)
         self.control_dt = 1.0 / control_hz
+        self.perception_hz = float(perception_hz)
         self.substeps = int(round(physics_hz / control_hz))
         self.physics_dt = self.control_dt / self.substeps
         self.pose_stub = PoseEstimatorStub(pose_noise or PoseNoise())
@@ -233,13 +258,15 @@ class PourEnv(gym.Env):
                 "target_velocity": _box(-1, 1, 3),
                 "liquid_distance": _box(-1, 1, 3),
                 "distance_confidence": _box(0, 1, 1),
+                "distance_age": _box(0, 60, 1),
             }
         )
         self.sim = Bullet(self.physics_dt)
         self.world = PourScene(self.sim, self.scene)
         self.renderer = LayeredRenderer(self.sim)
         self.episode: Episode | None = None
-        self.last_perception: Perceived | None = None
+        self.last_perception: Perceived | None = None  # the reading of the last camera frame
+        self._steps_since_frame = 0  # control steps since that frame
         self._liquid: Liquid | None = None
         self._frame: Frame | None = None
 
@@ -290,6 +317,7 @@ class PourEnv(gym.Env):
         self.last_perception = None
         self._counts_prev = self._liquid.counts()
         self._perceive()
+        self._steps_since_frame = 0
         return self._observation(), self._info()
 
     def step(self, action):
@@ -309,7 +337,10 @@ class PourEnv(gym.Env):
         self.world.place_containers(self.target_motion.position(self.time))  # visual-only: placed for the camera
         self._frame = None
         self._estimates = self._estimate()
-        self._perceive()
+        self._steps_since_frame += 1
+        if self._steps_since_frame >= self.perception_every:  # the camera's next frame
+            self._perceive()
+            self._steps_since_frame = 0
         counts = self._liquid.counts()
         n = self.n_units
         reward = task.pour_reward(
@@ -388,6 +419,7 @@ class PourEnv(gym.Env):
             "target_velocity": est["target"].velocity,
             "liquid_distance": dist,
             "distance_confidence": np.array([seen.confidence if seen is not None and seen.valid else 0.0]),
+            "distance_age": np.array([self._steps_since_frame * self.control_dt]),
         }
         return {
             k: np.clip(v, self.observation_space[k].low, self.observation_space[k].high).astype(np.float32)

@@ -251,3 +251,21 @@ def test_a_flow_that_starts_with_the_watch_is_confirmed_against_the_readings_bef
         blind.update(1.0 - 0.05 * k * 0.1 + rng.normal(0, 0.003))
         late.append(blind.flow_confirmed())
     assert not any(late[:5])
+
+
+def test_the_servo_counts_each_camera_frame_once():
+    """Between frames the observation repeats the last reading (``distance_age`` > 0): it must not count again —
+    toward the two readings that confirm a stream, the bias estimate or the dry-reading limit."""
+    pol = VisualServoPourer()
+    pol.phase = "search"
+    obs = _obs()
+    pol._predicted = pol.predicted_landing(obs)
+    reading = pol._predicted - obs.target_mouth[:2]
+    pol.update_correction(_obs(reading))
+    assert pol._seen == 1 and not pol.stream_confirmed()
+    repeated = dataclasses.replace(_obs(reading), distance_age=0.1)
+    pol.update_correction(repeated)
+    assert pol._seen == 1 and not pol.stream_confirmed() and pol._dry_seen == pytest.approx(0.1)
+    pol.update_correction(_obs(reading))  # the next frame: its reading stands for the 0.2 s since the last one
+    assert pol._seen == 2 and pol.stream_confirmed() and pol._dry_seen == pytest.approx(0.3)
+
