@@ -48,7 +48,13 @@ class PourerConfig:
     validation --seed 1000`` re-runs that check."""
 
     control_hz: float = DEFAULT_CONTROL_HZ  # the env's control rate (``env.unwrapped.control_hz``): rates use it
-    clearance: float = 0.08  # m: planned lip height above the target mouth
+    clearance: float = 0.08  # m: planned lip height above the target mouth (a wide one: see below)
+    # over a small mouth the lip comes lower, to ``clearance_per_radius`` estimated radii but not below
+    # ``min_clearance``: the landing's spread (the exit speed's and the lip's errors, carried along a fall that
+    # grows as the square root of the drop) must fit inside it (chosen on narrow_validation; every target of the
+    # wide scenes, validation included, has an estimated radius of 4 cm or more and keeps ``clearance``)
+    clearance_per_radius: float = 2.0
+    min_clearance: float = 0.05  # m
     exit_speed: float = 0.35  # m/s: the model's nominal exit speed (the episode's own is hidden)
     mouth_fraction: float = 0.7  # estimated mouth radius as a fraction of the estimated half-width
     position_gain: float = 3.5  # 1/s
@@ -102,12 +108,24 @@ class PourerConfig:
     def __post_init__(self) -> None:
         if not 1.0 <= self.control_hz <= 60.0:
             raise ValueError(f"PourerConfig.control_hz must be in [1, 60] Hz, got {self.control_hz!r}")
+        if not 0.0 < self.min_clearance <= self.clearance:
+            raise ValueError(f"PourerConfig needs 0 < min_clearance <= clearance, got min_clearance="
+                             f"{self.min_clearance!r}, clearance={self.clearance!r}")
+        if not self.clearance_per_radius >= 0.0:
+            raise ValueError(f"PourerConfig.clearance_per_radius must be >= 0, got {self.clearance_per_radius!r}")
 
 
 def miss_radius(observation: ParsedObservation) -> float:
     """The mouth radius that misses are measured in (m): the estimated one, at least 1 cm, so that a size estimate
     near zero does not make every landing a miss."""
     return max(observation.target_mouth_radius, 0.01)
+
+
+def planned_clearance(config: PourerConfig, observation: ParsedObservation) -> float:
+    """The lip's planned height above the target mouth (m): ``clearance`` over a wide mouth, lower over a small
+    one (``clearance_per_radius`` estimated radii, at least ``min_clearance``)."""
+    return float(np.clip(config.clearance_per_radius * miss_radius(observation), config.min_clearance,
+                         config.clearance))
 
 
 @dataclass
@@ -187,8 +205,9 @@ class PoseOnlyPourer:
         self._predicted = self.predicted_landing(parsed)
 
         mouth = parsed.target_mouth + parsed.target_velocity * cfg.feed_forward
-        lead = ballistic_lead(cfg.exit_speed, cfg.clearance)
-        aim = mouth + np.array([0.0, lead, cfg.clearance])
+        clearance = planned_clearance(cfg, parsed)
+        lead = ballistic_lead(cfg.exit_speed, clearance)
+        aim = mouth + np.array([0.0, lead, clearance])
         aim[:2] -= self.correction
         lip = parsed.source_lip(cfg.mouth_fraction)
         error = aim - lip

@@ -269,3 +269,16 @@ def test_the_servo_counts_each_camera_frame_once():
     pol.update_correction(_obs(reading))  # the next frame: its reading stands for the 0.2 s since the last one
     assert pol._seen == 2 and pol.stream_confirmed() and pol._dry_seen == pytest.approx(0.3)
 
+
+def test_the_lip_comes_lower_over_a_small_mouth_only():
+    from policies.scripted import planned_clearance
+
+    cfg = PourerConfig()
+    wide, slim, tiny = (dataclasses.replace(_obs(), target_size=np.array([0.1, d])) for d in (0.09, 0.06, 0.02))
+    assert planned_clearance(cfg, wide) == pytest.approx(cfg.clearance)  # 4.5 cm: the wide mouths' plan
+    assert planned_clearance(cfg, slim) == pytest.approx(2.0 * 0.03)  # 3 cm: two radii above it
+    assert planned_clearance(cfg, tiny) == pytest.approx(cfg.min_clearance)  # 1 cm: never closer than 5 cm
+    with pytest.raises(ValueError, match="min_clearance"):
+        PourerConfig(min_clearance=0.1)
+    with pytest.raises(ValueError, match="clearance_per_radius"):
+        PourerConfig(clearance_per_radius=-1.0)
