@@ -369,7 +369,7 @@ class PourEnv(gym.Env):
     def _perceive(self) -> None:
         est = self._estimates
         context = PerceptionContext(self.render_frame, self.camera, est["source"], est["target"],
-                                    self._liquid.flying_positions, self.true_target_mouth)
+                                    self._liquid.flying_positions, self.true_target_mouth, self.render_liquid_mask)
         self.last_perception = self.perception.perceive(context)
 
     @property
@@ -386,12 +386,26 @@ class PourEnv(gym.Env):
         if self._liquid is None:
             raise RuntimeError("call reset() before render_frame()")
         if self._frame is None or refresh:
-            liq = self._liquid
-            in_source = 0.0 if self.episode.tap is not None else liq.n_source * liq.unit_volume  # a tap's supply
-            held = self.world.held_liquid(in_source, liq.n_target * liq.unit_volume)  # is not in the source
-            self._frame = self.renderer.render(liq.flying_positions(), liq.radius[liq.fly], self.episode.liquid,
-                                               self.time, held)
+            particles, radii, held = self._liquid_in_view()
+            self._frame = self.renderer.render(particles, radii, self.episode.liquid, self.time, held)
         return self._frame
+
+    def render_liquid_mask(self) -> np.ndarray:
+        """The current frame's ``liquid_mask`` (the stream, ground truth), without rendering the image when no
+        frame was rendered this step: what the oracle perception reads."""
+        self._require_open("render_liquid_mask()")
+        if self._liquid is None:
+            raise RuntimeError("call reset() before render_liquid_mask()")
+        if self._frame is not None:
+            return self._frame.liquid_mask
+        return self.renderer.render_liquid_mask(*self._liquid_in_view())
+
+    def _liquid_in_view(self) -> tuple[np.ndarray, np.ndarray, tuple]:
+        """The flying particles, their radii and the held liquid, as the renderer draws them."""
+        liq = self._liquid
+        in_source = 0.0 if self.episode.tap is not None else liq.n_source * liq.unit_volume  # a tap's supply
+        held = self.world.held_liquid(in_source, liq.n_target * liq.unit_volume)  # is not in the source
+        return liq.flying_positions(), liq.radius[liq.fly], held
 
     def true_distance(self) -> PlanarOffset:
         """Ground-truth offset from the true particles and the true mouth (NaN without a stream)."""

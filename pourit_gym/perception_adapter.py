@@ -56,6 +56,8 @@ class PerceptionContext:
     target: PoseEstimate
     true_particles: Callable[[], np.ndarray]  # (N, 3) flying liquid: for the perception-free upper bound only
     true_mouth: Callable[[], np.ndarray]  # (3,); both asked for only by the perception that needs them
+    # the frame's ground-truth stream mask alone, without the image (the oracle's); None: ``render().liquid_mask``
+    render_liquid_mask: Callable[[], np.ndarray] | None = None
 
 
 @dataclass
@@ -111,9 +113,13 @@ class _MaskPerception:
              ) -> tuple[np.ndarray, Any]:
         raise NotImplementedError
 
+    def mask_of(self, context: PerceptionContext) -> tuple[np.ndarray, Any]:
+        """The mask (and the segmenter's raw output) of this step's frame."""
+        return self.mask(context.render(), context.camera, context.source, context.target)
+
     def perceive(self, context: PerceptionContext) -> Perceived:
-        frame, camera, source, target = context.render(), context.camera, context.source, context.target
-        mask, prediction = self.mask(frame, camera, source, target)
+        camera, source, target = context.camera, context.source, context.target
+        mask, prediction = self.mask_of(context)
         offset, valid, stream = perceived_distance(mask, camera, source, target)
         confidence = 0.0
         if valid:
@@ -132,6 +138,12 @@ class OraclePerception(_MaskPerception):
 
     def mask(self, frame, camera, source, target):
         return frame.liquid_mask, None
+
+    def mask_of(self, context: PerceptionContext) -> tuple[np.ndarray, None]:
+        """The ground truth needs no image: the mask alone is rendered when the context can."""
+        if context.render_liquid_mask is None:
+            return super().mask_of(context)
+        return context.render_liquid_mask(), None
 
 
 class ModelPerception(_MaskPerception):

@@ -121,20 +121,26 @@ class LayeredRenderer:
         rgb, depth, seg = self._render_without([])
         return self._apply_gain(apply_textures(rgb, seg, self.textures)), depth, seg
 
+    def _held_layers(self, depth: np.ndarray, held: tuple[HeldLiquid, ...]) -> tuple[list, np.ndarray]:
+        """The held liquid's layers (label, layer), far to near, and the nearest surface of the scene and them."""
+        layers = [(h.label, draw_contents(self.camera, depth, h)) for h in held]
+        layers = [(label, layer) for label, layer in layers if layer is not None]
+        layers.sort(key=lambda item: -float(np.min(item[1].depth)))  # far to near
+        near = depth.copy()
+        for _, layer in layers:
+            near = np.minimum(near, layer.depth)
+        return layers, near
+
     def render(self, particles: np.ndarray, radii: np.ndarray, liquid: LiquidSpec, time: float,
                held: tuple[HeldLiquid, ...] = ()) -> Frame:
         """A frame with the flying ``particles`` (N, 3) of ``radii`` (N,) and the ``held`` liquid, as ``liquid``."""
         rgb, depth, seg = self.render_scene()
         cam = self.camera
         labels = np.zeros(depth.shape, np.uint8)
-        near = depth.copy()  # the nearest surface so far: the scene, then the contents, then the stream
-        layers = [(h.label, draw_contents(cam, depth, h)) for h in held]
-        layers = [(label, layer) for label, layer in layers if layer is not None]
-        layers.sort(key=lambda item: -float(np.min(item[1].depth)))  # far to near
+        layers, near = self._held_layers(depth, held)  # near: the scene's surface, or the contents in front of it
         for label, layer in layers:
             rgb = composite_contents(rgb, layer, liquid)
             labels[layer.coverage >= 0.5] = label
-            near = np.minimum(near, layer.depth)
         stream_cov, stream_depth = rasterise_stream(cam, depth.shape, particles, radii)
         coverage, mask = occlude_stream(stream_cov, stream_depth, near)
         rgb = composite_liquid(rgb, coverage, liquid)
@@ -147,3 +153,13 @@ class LayeredRenderer:
             depth = np.where(in_front, g_depth, depth)
             seg = np.where(in_front, g_seg, seg)
         return Frame(rgb, depth, seg, mask, time, labels)
+
+    def render_liquid_mask(self, particles: np.ndarray, radii: np.ndarray,
+                           held: tuple[HeldLiquid, ...] = ()) -> np.ndarray:
+        """The ``liquid_mask`` that :meth:`render` gives for the same arguments, without the image: no glass pass
+        (glass never hides the stream from the mask) and no compositing — what the oracle reads (on the glass scene
+        ``novel_probe`` an oracle step went from 56 to 45–50 ms; without glass in view the saving is small)."""
+        _, depth, _ = self.render_scene()
+        _, near = self._held_layers(depth, held)
+        stream_cov, stream_depth = rasterise_stream(self.camera, depth.shape, particles, radii)
+        return occlude_stream(stream_cov, stream_depth, near)[1]

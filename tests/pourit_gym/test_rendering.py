@@ -101,3 +101,25 @@ def test_intrinsics_follow_the_camera_spec():
     np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
     assert env.camera.gravity_cam @ np.array([0, 1, 0]) > 0.8  # image "down" is roughly gravity
     env.close()
+
+
+def test_the_oracles_mask_alone_is_the_frames_mask():
+    """The oracle reads the ground-truth mask rendered without the image (no glass pass, no compositing): it must
+    be the very mask of the full frame, glass and held liquid included."""
+    from policies import PoseOnlyPourer, PourerConfig
+    from pourit_gym.env import PourEnv
+
+    env = PourEnv(scene="novel_probe", perception="oracle")  # glass containers, a clear liquid
+    policy = PoseOnlyPourer(PourerConfig(control_hz=env.control_hz))
+    obs, _ = env.reset(seed=1)
+    stream_pixels = 0
+    for _ in range(90):
+        obs, _, terminated, truncated, _ = env.step(policy.act(obs))
+        alone = env.render_liquid_mask()  # no frame rendered yet this step: the mask-only path
+        np.testing.assert_array_equal(alone, env.render_frame().liquid_mask)
+        stream_pixels += int(alone.sum())
+        if terminated or truncated:
+            break
+    glass = bool(env.renderer.glass)
+    env.close()
+    assert glass and stream_pixels > 100  # glass in view, and a stream was drawn
