@@ -1,4 +1,5 @@
-"""What an action commands: the action scales, the workspace, the tilt limits and the control rate.
+"""What an action commands: the action scales, the workspace, the tilt limits, the control rate and the camera's
+period in control steps.
 
 Pure numpy, so that a policy can read the scales it must respect without
 importing the simulator (:mod:`policies.scripted` does).
@@ -16,6 +17,8 @@ WORKSPACE_LOW = np.array([0.3, -0.35, TABLE_HEIGHT + 0.1])
 WORKSPACE_HIGH = np.array([0.8, 0.45, 0.6])
 DEFAULT_CONTROL_HZ = 10.0  # the paper's closed-loop rate
 DEFAULT_PHYSICS_HZ = 120.0
+
+
 def perception_period(control_hz: float, perception_hz: float) -> int:
     """Control steps per camera frame: ``control_hz / perception_hz``, which must be a whole number >= 1."""
     for name, value in (("control_hz", control_hz), ("perception_hz", perception_hz)):
