@@ -59,17 +59,20 @@ def test_one_pool_gives_the_records_of_each_cell_alone_with_images(monkeypatch):
 
 
 class _CountingRender:
+    """Counts the frames rendered: the scene pass that every frame needs, a full one (``render``) or the oracle's
+    mask alone (``render_liquid_mask``)."""
+
     def __init__(self, monkeypatch):
         from pourit_gym.renderer import LayeredRenderer
 
         self.calls = 0
-        original = LayeredRenderer.render
+        original = LayeredRenderer.render_scene
 
-        def render(renderer, *args, **kwargs):
+        def render_scene(renderer, *args, **kwargs):
             self.calls += 1
             return original(renderer, *args, **kwargs)
 
-        monkeypatch.setattr(LayeredRenderer, "render", render)
+        monkeypatch.setattr(LayeredRenderer, "render_scene", render_scene)
 
 
 @pytest.mark.parametrize("policy, perception", [("pose-only", "none"), ("servo", "true-distance")])
