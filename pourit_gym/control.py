@@ -7,6 +7,8 @@ importing the simulator (:mod:`policies.scripted` does).
 
 from __future__ import annotations
 
+import numbers
+
 import numpy as np
 
 TABLE_HEIGHT = 0.0  # m: the table top, the workspace's floor reference
@@ -20,11 +22,11 @@ DEFAULT_PHYSICS_HZ = 120.0
 
 
 def perception_period(control_hz: float, perception_hz: float) -> int:
-    """Control steps per camera frame: ``control_hz / perception_hz``, which must be a whole number >= 1."""
-    for name, value in (("control_hz", control_hz), ("perception_hz", perception_hz)):
-        if not (isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
-                and np.isfinite(value) and value > 0):
-            raise ValueError(f"{name} must be a positive finite number (Hz), got {value!r}")
+    """Control steps per camera frame: ``control_hz / perception_hz``, which must be a whole number >= 1.
+    ``control_hz`` is the caller's, already checked (the env checks it with its other rates)."""
+    if not (isinstance(perception_hz, numbers.Real) and not isinstance(perception_hz, (bool, np.bool_))
+            and np.isfinite(perception_hz) and perception_hz > 0):
+        raise ValueError(f"perception_hz must be a positive finite number (Hz), got {perception_hz!r}")
     ratio = float(control_hz) / float(perception_hz)
     period = int(round(ratio))
     if period < 1 or abs(ratio - period) > 1e-6:
