@@ -237,6 +237,8 @@ def cmd_collect(args: argparse.Namespace) -> int:
     )
     if args.hard_negatives is not None:  # else the preset's: 3 for the full dataset, none for --small
         kw["hard_negatives_per_episode"] = args.hard_negatives
+    if args.onset_positives is not None:  # else none
+        kw["onset_positives_per_episode"] = args.onset_positives
     if args.scene is not None:
         from pourit_gym.scene_config import resolve_scene
 
@@ -258,8 +260,10 @@ def cmd_collect(args: argparse.Namespace) -> int:
         summary = collect(args.out, cfg, driver=PoseOnlyPourer, workers=args.workers, progress=bar.update,
                           overwrite=args.overwrite)
     hard = {k: c["hard_negative"] for k, c in summary["counts"].items() if c["hard_negative"]}
-    sizes = ", ".join(f"{k} {v - hard.get(k, 0)}" for k, v in summary["sizes"].items())
+    onset = {k: c.get("onset_positive", 0) for k, c in summary["counts"].items() if c.get("onset_positive")}
+    sizes = ", ".join(f"{k} {v - hard.get(k, 0) - onset.get(k, 0)}" for k, v in summary["sizes"].items())
     extra = "".join(f"; {k} also {n} hard negatives" for k, n in hard.items())
+    extra += "".join(f"; {k} also {n} onset positives" for k, n in onset.items())
     print(f"wrote {args.out}: {sizes} images{extra} ({summary['episodes']} episode pairs) "
           f"in {summary['generation_seconds']:.0f} s with {args.workers} worker(s)")
     return 0
@@ -454,6 +458,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--hard-negatives", type=int, default=None, metavar="N",
                    help="per train pour: N tilted frames of the full run with no stream, each with its empty twin "
                         "(label 0 both; what the shipped PourIt!'s fifth round reads); default 3, none with --small")
+    p.add_argument("--onset-positives", type=int, default=None, metavar="N",
+                   help="per train pour: N frames of the stream's first steps (a thin first stream), each with its "
+                        "empty twin (marked onset_positive; read with the config key onset_positives); default 0")
     p.add_argument("--scene", default=None, metavar="NAME_OR_FILE",
                    help="the asset set for every split, in place of each split's own (train and test_seen: seen; "
                         "test_unseen: unseen; validation: validation): a shipped scene or a JSON scene file")

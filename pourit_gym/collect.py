@@ -26,6 +26,14 @@ manifest and from a generator of their own, so every other record and file is
 byte-identical to a dataset made without them (and training reads them only
 with the config key ``hard_negatives``).
 
+Onset positives (train only, ``onset_positives_per_episode`` per pour, none by default: tried, not adopted): a
+frame of the stream's first :data:`ONSET_STEPS` control steps — the thin first stream a controller must see before
+it can correct the aim, and fewer than ``min_liquid_pixels`` visible pixels more often than not, so the positives'
+spread rarely draws one — with at least :data:`ONSET_MIN_PIXELS` visible stream pixels, beside its empty twin; a
+positive pair like any other, marked ``"onset_positive": true``. A generator of its own and the end of the manifest
+(after the hard negatives), as the hard negatives have, so every other record and file is byte-identical to a
+dataset made without them; training reads them only with the config key ``onset_positives``.
+
 Layout written by :func:`collect` (paths in manifests are relative to the split
 folder)::
 
@@ -78,6 +86,8 @@ SPLIT_SCENES = {"train": "seen", "test_seen": "seen", "test_unseen": "unseen", "
 TAP_STEPS = 40  # a tap runs for ~50 steps; its stream is steady from the first step
 TILT_MIN = 0.5  # rad: frames are recorded only while the source is tilted
 DRY_MARGIN = 3  # control steps between a hard negative and the first / last step with a stream
+ONSET_STEPS = 6  # an onset positive is one of the first steps with liquid in flight (0.6 s at 10 Hz)
+ONSET_MIN_PIXELS = 4  # visible stream pixels an onset positive must show (a few drops, not a hidden trickle)
 # Disjoint episode-seed ranges: train and test_seen share the scene preset, never a seed.
 _SEED_STRIDE = 10_000_000
 _SPLIT_OFFSET = {"train": 0, "test_seen": 2_000_000, "test_unseen": 4_000_000, "validation": 6_000_000}
@@ -97,6 +107,7 @@ class CollectConfig:
     frames_per_tap_episode: int = 4
     min_liquid_pixels: int = 15
     hard_negatives_per_episode: int = 3  # dry full-run frames per train pour (the shipped PourIt!'s round 5 reads them)
+    onset_positives_per_episode: int = 0  # frames of the thin first stream per train pour (tried for round 5)
     scene: SceneConfig | None = None
     split_scenes: dict[str, SceneConfig] = field(default_factory=dict)
     splits: tuple[str, ...] = SPLITS
@@ -120,9 +131,10 @@ class CollectConfig:
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 1):
                 raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
-        v = self.hard_negatives_per_episode
-        if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
-            raise ValueError(f"hard_negatives_per_episode must be an integer >= 0, got {v!r}")
+        for name in ("hard_negatives_per_episode", "onset_positives_per_episode"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
+                raise ValueError(f"{name} must be an integer >= 0, got {v!r}")
         if not (isinstance(self.seed, int) and 0 <= self.seed < 1_000_000):
             raise ValueError(f"seed must be an integer in [0, 1e6), got {self.seed!r}")
 
@@ -157,6 +169,7 @@ class EpisodeJob:
     frames: int
     min_liquid_pixels: int
     hard_negatives: int  # dry pairs of the full run and its twin (train pours only; 0 elsewhere)
+    onset_positives: int  # pairs of the stream's first steps and their twins (train pours only; 0 elsewhere)
     choice_seed: tuple[int, ...]
     driver: Callable[[], Any]  # a picklable factory of the policy that drives the full episode
 
@@ -250,6 +263,11 @@ def _dry_steps(rng: np.random.Generator, flowing: list[int], dry: list[int], k: 
     return sorted(_spread(rng, before, (k + 1) // 2) + _spread(rng, after, k // 2))
 
 
+def _onset_candidates(flowing: list[int], chosen: list[int]) -> list[int]:
+    """The stream's first :data:`ONSET_STEPS` steps with liquid in flight that the positives did not draw."""
+    return [t for t in flowing[:ONSET_STEPS] if t not in set(chosen)]
+
+
 def _write_png(path: Path, image: np.ndarray) -> None:
     if image.ndim == 3:
         image = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
@@ -260,25 +278,28 @@ def _write_png(path: Path, image: np.ndarray) -> None:
 JobPairs = list[tuple[dict, dict]]
 
 
-def run_job(job: EpisodeJob) -> tuple[JobPairs, JobPairs]:
-    """Run one pair of episodes, write every candidate's files; return the (positive, negative) records and the
-    hard-negative pairs (a dry frame of the full run, its empty twin; both label 0, marked ``hard_negative``)."""
+def run_job(job: EpisodeJob) -> tuple[JobPairs, JobPairs, JobPairs]:
+    """Run one pair of episodes, write every candidate's files; return the (positive, negative) records, the
+    hard-negative pairs (a dry frame of the full run, its empty twin; both label 0, marked ``hard_negative``) and the
+    onset-positive pairs (a frame of the stream's first steps, its empty twin; marked ``onset_positive``)."""
     env = _env(job.scene, job.motion)
     rng = np.random.default_rng(list(job.choice_seed))
     dry_steps: list[int] = []
+    onset_steps: list[int] = []
     if job.kind == "pour":
         actions, flowing, dry = _drive(env, job.seed, job.driver)
         chosen = _spread(rng, flowing, job.frames)
         # a generator of their own: the positives' draws (and so the rest of the dataset) do not move
         dry_steps = _dry_steps(np.random.default_rng([*job.choice_seed, 1]), flowing, dry, job.hard_negatives)
+        onset_steps = _onset_candidates(flowing, chosen) if job.onset_positives else []
         variants = (("full", {}), ("empty", {"liquid_ml": 0.0}))
     else:
         actions = [np.zeros(4, dtype=np.float32)] * TAP_STEPS
         chosen = _spread(rng, list(range(2, TAP_STEPS + 1)), job.frames)
         variants = (("on", {"tap": True}), ("off", {"tap": False}))
     if not chosen:
-        return [], []
-    wanted = set(chosen) | set(dry_steps)
+        return [], [], []
+    wanted = set(chosen) | set(dry_steps) | set(onset_steps)
     wanted |= {t - 1 for t in wanted}
     runs = []
     for variant, options in variants:
@@ -300,11 +321,18 @@ def run_job(job: EpisodeJob) -> tuple[JobPairs, JobPairs]:
         if pos_kept[t][0].liquid_mask.any() or neg_kept[t][0].liquid_mask.any():
             continue  # a drop in the air after all: not a clean negative
         hard.append(_write_pair(job, split_dir, runs, t, (0, 0)))
-    return pairs, hard
+    visible = [t for t in onset_steps
+               if pos_kept[t][0].liquid_mask.sum() >= ONSET_MIN_PIXELS and not neg_kept[t][0].liquid_mask.any()]
+    # a generator of its own (the other draws do not move), among the onset steps that show the stream
+    onset = [_write_pair(job, split_dir, runs, t, (1, 0), onset=True)
+             for t in _spread(np.random.default_rng([*job.choice_seed, 2]), visible, job.onset_positives)]
+    return pairs, hard, onset
 
 
-def _write_pair(job: EpisodeJob, split_dir: Path, runs: list, t: int, labels: tuple[int, int]) -> tuple[dict, dict]:
-    """Write both runs' files for step ``t``; their records (``labels``: (1, 0) a pair, (0, 0) a hard negative)."""
+def _write_pair(job: EpisodeJob, split_dir: Path, runs: list, t: int, labels: tuple[int, int],
+                onset: bool = False) -> tuple[dict, dict]:
+    """Write both runs' files for step ``t``; their records (``labels``: (1, 0) a pair, (0, 0) a hard negative;
+    ``onset``: the pair is an onset positive, both records marked)."""
     (pos_variant, _, _), (neg_variant, _, _) = runs
     recs = []
     for label, (variant, kept, ep_meta), partner in zip(labels, runs, (neg_variant, pos_variant)):
@@ -329,6 +357,8 @@ def _write_pair(job: EpisodeJob, split_dir: Path, runs: list, t: int, labels: tu
         }
         if labels == (0, 0):
             rec["hard_negative"] = True
+        if onset:
+            rec["onset_positive"] = True
         if job.split != "train":
             rec["mask"] = f"{MASK_DIRS[job.split]}/{name}"
         recs.append(rec)
@@ -340,10 +370,12 @@ def _jobs(cfg: CollectConfig, out: Path, split: str, kind: str, start: int, coun
           driver: Callable[[], Any]) -> list[EpisodeJob]:
     split_id, kind_id = SPLITS.index(split), ("pour", "tap").index(kind)
     frames = cfg.frames_per_episode if kind == "pour" else cfg.frames_per_tap_episode
-    hard = cfg.hard_negatives_per_episode if (split, kind) == ("train", "pour") else 0
+    train_pour = (split, kind) == ("train", "pour")
+    hard = cfg.hard_negatives_per_episode if train_pour else 0
+    onset = cfg.onset_positives_per_episode if train_pour else 0
     return [
         EpisodeJob(split, kind, i, cfg.episode_seed(split, kind, i), MOTION_MODES[i % len(MOTION_MODES)],
-                   cfg.scene_for(split), str(out / split), frames, cfg.min_liquid_pixels, hard,
+                   cfg.scene_for(split), str(out / split), frames, cfg.min_liquid_pixels, hard, onset,
                    (cfg.seed, split_id, kind_id, i), driver)
         for i in range(start, start + count)
     ]
@@ -400,8 +432,9 @@ def check_output(out: str | Path, overwrite: bool) -> None:
 # what collect names the files it writes (_write_pair), and the folders of a split it writes them in
 _TOOL_FILE = re.compile(r"(pour|tap)_\d{5,}_t\d{3,}_(full|empty|on|off)\.png")
 _FILE_DIRS = ("images", "prev", *sorted(set(MASK_DIRS.values())))
+# what made a split, per split in dataset.json ("split_settings")
 _SETTINGS = ("seed", "tap_fraction", "frames_per_episode", "frames_per_tap_episode", "min_liquid_pixels",
-             "hard_negatives_per_episode")  # what made a split, per split in dataset.json ("split_settings")
+             "hard_negatives_per_episode", "onset_positives_per_episode")
 
 
 def _read_json(path: Path) -> Any:
@@ -542,6 +575,7 @@ def collect(
     kept = _prepare(out, overwrite, cfg)
     pools: dict[tuple[str, str], list] = {}
     hard: dict[str, list] = {split: [] for split in cfg.splits}  # every one is kept: no draw, no surplus
+    onset: dict[str, list] = {split: [] for split in cfg.splits}  # the same
     next_index: dict[tuple[str, str], int] = {}
     todo: list[EpisodeJob] = []
     for (split, kind), count in _plan(cfg).items():
@@ -555,9 +589,10 @@ def collect(
             if not todo:
                 break
             results = pool.map(run_job, todo, chunksize=1) if pool else map(run_job, todo)
-            for job, (pairs, hard_pairs) in zip(todo, results):
+            for job, (pairs, hard_pairs, onset_pairs) in zip(todo, results):
                 pools[(job.split, job.kind)].extend(pairs)
                 hard[job.split].extend(hard_pairs)
+                onset[job.split].extend(onset_pairs)
                 episodes += 1
                 if progress:
                     progress(1)
@@ -596,6 +631,7 @@ def collect(
                 else:
                     _remove_pair_files(out, split, pair)
         chosen.extend(rec for pair in hard[split] for rec in pair)  # last: the records before them do not move
+        chosen.extend(rec for pair in onset[split] for rec in pair)  # after them, for the same reason
         write_text_atomic(out / split / "manifest.jsonl", "".join(json.dumps(rec, sort_keys=True) + "\n"
                                                                   for rec in chosen))
         summary["sizes"][split] = len(chosen)
@@ -607,6 +643,7 @@ def collect(
         frames_per_tap_episode=cfg.frames_per_tap_episode,
         min_liquid_pixels=cfg.min_liquid_pixels,
         hard_negatives_per_episode=cfg.hard_negatives_per_episode,
+        onset_positives_per_episode=cfg.onset_positives_per_episode,
         episodes=episodes,
         workers=workers,
         generation_seconds=round(time.perf_counter() - t0, 1),
@@ -631,4 +668,5 @@ def _counts(records: list[dict]) -> dict[str, Any]:
         return dict(sorted(out.items()))
 
     return {"label": tally("label"), "kind": tally("kind"), "liquid": tally("liquid"),
-            "hard_negative": sum(1 for r in records if r.get("hard_negative"))}
+            "hard_negative": sum(1 for r in records if r.get("hard_negative")),
+            "onset_positive": sum(1 for r in records if r.get("onset_positive"))}

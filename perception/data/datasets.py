@@ -202,11 +202,13 @@ def _split_dir(root: str | Path, split: str) -> Path:
     return d
 
 
-def _split_records(split_dir: Path, hard_negatives: bool) -> list[dict[str, Any]]:
-    """The split's records; the hard negatives (``"hard_negative": true``) only when asked for, so that a recipe
-    without them reads exactly the records it always read."""
+def _split_records(split_dir: Path, hard_negatives: bool, onset_positives: bool = False) -> list[dict[str, Any]]:
+    """The split's records; the hard negatives (``"hard_negative": true``) and the onset positives
+    (``"onset_positive": true``, both records of the pair) only when asked for, so that a recipe without them reads
+    exactly the records it always read."""
     records = read_manifest(split_dir)
-    return records if hard_negatives else [r for r in records if not r.get("hard_negative")]
+    return [r for r in records if (hard_negatives or not r.get("hard_negative"))
+            and (onset_positives or not r.get("onset_positive"))]
 
 
 class LiquidClassificationDataset(Dataset):
@@ -231,9 +233,10 @@ class LiquidClassificationDataset(Dataset):
         roi: RoiSpec | None = None,
         roi_size: int = 128,
         hard_negatives: bool = False,
+        onset_positives: bool = False,
     ) -> None:
         self.dir = _split_dir(root, split)
-        self.records = _split_records(self.dir, hard_negatives)
+        self.records = _split_records(self.dir, hard_negatives, onset_positives)
         self.augment = Augment() if augment is True else (augment or None)
         self.return_prev = return_prev
         self.roi, self.roi_size = roi, roi_size
@@ -300,6 +303,7 @@ class LiquidSegmentationDataset(Dataset):
         roi: RoiSpec | None = None,
         roi_size: int = 128,
         hard_negatives: bool = False,
+        onset_positives: bool = False,
     ) -> None:
         if split == "train" and not full_supervision:
             raise ValueError(
@@ -307,7 +311,7 @@ class LiquidSegmentationDataset(Dataset):
                 "or use LiquidClassificationDataset for weak supervision"
             )
         self.dir = _split_dir(root, split)
-        self.records = _split_records(self.dir, hard_negatives)
+        self.records = _split_records(self.dir, hard_negatives, onset_positives)
         self.mask_dir = self.dir / MASK_DIRS[split]
         self.augment = Augment() if augment is True else (augment or None)
         self.generator = generator

@@ -129,7 +129,9 @@ def _check_split(root: Path, split: str, expected: int | None, rep: CheckReport)
             if r.get("hard_negative"):
                 ok, kind = partner.get("hard_negative") and r["label"] == partner["label"] == 0, "hard-negative twin"
             else:
-                ok, kind = not partner.get("hard_negative") and partner["label"] != r["label"], "opposite-label partner"
+                ok, kind = (not partner.get("hard_negative") and partner["label"] != r["label"]
+                            and bool(partner.get("onset_positive")) == bool(r.get("onset_positive")),
+                            "opposite-label partner")
             if not (same_instant and ok):
                 rep.add(img_path, f"pair {r['pair']} is not its {kind} at the same seed and frame")
         shape = (int(r["camera"]["height"]), int(r["camera"]["width"]))

@@ -45,7 +45,8 @@ GROUPS: dict[str, tuple[str, ...]] = {
     "schedule": ("iterations", "warmup_iterations", "lr_warmup_iterations", "eval_every", "eval_images", "threads",
                  "device", "seed"),
     "losses": ("contrast_eps", "use_pos", "use_neg", "contrast_weight", "flip_equivariance"),
-    "augmentation": ("paired_batches", "shared_pair_augment", "colour_augment", "hard_negatives"),
+    "augmentation": ("paired_batches", "shared_pair_augment", "colour_augment", "hard_negatives",
+                     "onset_positives"),
     "stage2": ("teacher_checkpoint", "pseudo_low", "pseudo_high", "par_colour_scale", "par_resolution",
                "student_init"),
     "selection": ("select",),
@@ -89,6 +90,9 @@ class TrainConfig:
     # also train on the dataset's hard negatives: tilted frames of the full run with no stream, beside their empty
     # twins (label 0 both), so that the containers' contents are no cue for "liquid flowing" (pourit_gym/collect.py)
     hard_negatives: bool = False
+    # also train on its onset positives: frames of the stream's first steps (a thin first stream, which the
+    # positives' spread rarely draws) beside their empty twins, a positive pair like any other
+    onset_positives: bool = False
     seed: int = 0
     device: str = "cpu"  # "cuda" trains on a GPU (B1 at 512² is a GPU job); checkpoints are saved for the CPU
     # augmentation (perception/data/datasets.py, perception/data/colour.py); the defaults keep the shipped recipe's
@@ -161,8 +165,9 @@ class TrainConfig:
             raise ValueError(f"config ema_decay must be in [0, 1) (0: off), got {self.ema_decay!r}")
         if self.colour_augment > 1:
             raise ValueError(f"config colour_augment is a strength in [0, 1], got {self.colour_augment!r}")
-        if not isinstance(self.hard_negatives, bool):
-            raise ValueError(f"config hard_negatives must be true or false, got {self.hard_negatives!r}")
+        for name in ("hard_negatives", "onset_positives"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"config {name} must be true or false, got {getattr(self, name)!r}")
         if self.shared_pair_augment and not self.paired_batches:
             raise ValueError("config shared_pair_augment true needs paired_batches true: only a paired batch has twins")
         if self.colour_augment and self.paired_batches and not self.shared_pair_augment:
