@@ -34,6 +34,19 @@ def small_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture(scope="session")
+def small_dataset_extras(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The small dataset with two hard negatives and two onset positives per train pour (the small preset makes
+    neither), collected with 2 workers: one collect for both extras' tests. Read-only: copy it to break it."""
+    from policies import PoseOnlyPourer
+    from pourit_gym.collect import CollectConfig, collect
+
+    out = tmp_path_factory.mktemp("small_extras")
+    collect(out, CollectConfig.small(hard_negatives_per_episode=2, onset_positives_per_episode=2),
+            driver=PoseOnlyPourer, workers=2)
+    return out
+
+
+@pytest.fixture(scope="session")
 def exact_env():
     """A Static env with exact pose estimates and no perception (reset it with your seed)."""
     from pourit_gym.env import PourEnv

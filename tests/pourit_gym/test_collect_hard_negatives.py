@@ -16,16 +16,14 @@ from perception.data.format import SPLITS, read_manifest
 from perception.data.tools import check_dataset
 from perception.training.config import TrainConfig
 from perception.training.loop import PairedBatchSampler
-from policies import PoseOnlyPourer
-from pourit_gym.collect import CollectConfig, collect
+from pourit_gym.collect import CollectConfig
 
 
 @pytest.fixture(scope="module")
-def with_hard(tmp_path_factory) -> Path:
-    """The small dataset with two hard negatives per train pour (the default makes none)."""
-    out = tmp_path_factory.mktemp("small_hard")
-    collect(out, CollectConfig.small(hard_negatives_per_episode=2), driver=PoseOnlyPourer, workers=2)
-    return out
+def with_hard(small_dataset_extras) -> Path:
+    """The small dataset with two hard negatives per train pour (the small preset makes none; this one has two
+    onset positives a pour too, which the tests here leave aside)."""
+    return small_dataset_extras
 
 
 def _hard(root: Path, split: str) -> list[dict]:
@@ -57,7 +55,8 @@ def test_without_hard_negatives_every_other_file_is_byte_identical(with_hard, sm
     plain = small_dataset  # the default: none
     assert _hard(plain, "train") == []
     for split in SPLITS:
-        kept = [r for r in read_manifest(with_hard / split) if not r.get("hard_negative")]
+        kept = [r for r in read_manifest(with_hard / split)
+                if not r.get("hard_negative") and not r.get("onset_positive")]
         assert kept == read_manifest(plain / split)  # the same records, in the same order
         for r in kept:
             assert (plain / split / r["file"]).read_bytes() == (with_hard / split / r["file"]).read_bytes()

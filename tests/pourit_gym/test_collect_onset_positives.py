@@ -15,16 +15,14 @@ from perception.data.format import SPLITS, read_manifest
 from perception.data.tools import check_dataset
 from perception.training.config import TrainConfig
 from perception.training.loop import PairedBatchSampler
-from policies import PoseOnlyPourer
-from pourit_gym.collect import ONSET_MIN_PIXELS, CollectConfig, collect
+from pourit_gym.collect import ONSET_MIN_PIXELS, CollectConfig
 
 
 @pytest.fixture(scope="module")
-def with_onset(tmp_path_factory) -> Path:
-    """The small dataset with two onset positives per train pour (the default makes none)."""
-    out = tmp_path_factory.mktemp("small_onset")
-    collect(out, CollectConfig.small(onset_positives_per_episode=2), driver=PoseOnlyPourer, workers=2)
-    return out
+def with_onset(small_dataset_extras) -> Path:
+    """The small dataset with two onset positives per train pour (the default makes none; this one has two hard
+    negatives a pour too, which the tests here leave aside)."""
+    return small_dataset_extras
 
 
 def _onset(root: Path, split: str) -> list[dict]:
@@ -55,7 +53,8 @@ def test_onset_positives_are_early_stream_frames_with_their_empty_twins_in_train
 
 def test_without_onset_positives_every_other_file_is_byte_identical(with_onset, small_dataset):
     for split in SPLITS:
-        kept = [r for r in read_manifest(with_onset / split) if not r.get("onset_positive")]
+        kept = [r for r in read_manifest(with_onset / split)
+                if not r.get("onset_positive") and not r.get("hard_negative")]
         assert kept == read_manifest(small_dataset / split)  # the same records, in the same order
         for r in kept:
             assert (small_dataset / split / r["file"]).read_bytes() == (with_onset / split / r["file"]).read_bytes()
