@@ -52,6 +52,7 @@ def test_hard_negatives_are_dry_full_frames_with_their_empty_twins_in_train_only
 
 
 def test_without_hard_negatives_every_other_file_is_byte_identical(with_hard, small_dataset):
+    """Without the extras (hard negatives and onset positives: this dataset has both), the plain dataset."""
     plain = small_dataset  # the default: none
     assert _hard(plain, "train") == []
     for split in SPLITS:
@@ -64,21 +65,25 @@ def test_without_hard_negatives_every_other_file_is_byte_identical(with_hard, sm
         CollectConfig.small(hard_negatives_per_episode=-1)
 
 
-def test_training_reads_hard_negatives_only_when_asked_and_pairs_them(with_hard):
+@pytest.mark.parametrize(("key", "marker", "labels"), [("hard_negatives", "hard_negative", {0.0}),
+                                                     ("onset_positives", "onset_positive", {0.0, 1.0})])
+def test_training_reads_an_extra_only_when_asked_and_pairs_it(with_hard, key, marker, labels):
+    """Hard negatives (0/0 pairs) and onset positives (1/0 pairs) alike: read only with their config key."""
     plain = LiquidClassificationDataset(with_hard, "train", augment=False)
-    both = LiquidClassificationDataset(with_hard, "train", augment=False, hard_negatives=True)
-    n_hard = len(_hard(with_hard, "train"))
-    assert len(both) == len(plain) + n_hard and not any(r.get("hard_negative") for r in plain.records)
-    seg = LiquidSegmentationDataset(with_hard, "train", full_supervision=True, hard_negatives=True)
-    assert len(seg) == len(both)
+    both = LiquidClassificationDataset(with_hard, "train", augment=False, **{key: True})
+    n_extra = sum(1 for r in read_manifest(with_hard / "train") if r.get(marker))
+    assert n_extra >= 4 and len(both) == len(plain) + n_extra and not any(r.get(marker) for r in plain.records)
+    if key == "hard_negatives":
+        seg = LiquidSegmentationDataset(with_hard, "train", full_supervision=True, hard_negatives=True)
+        assert len(seg) == len(both)
     sampler = PairedBatchSampler(both.records, 4, torch.Generator().manual_seed(0))
-    hard_pairs = [(i, j) for i, j in sampler.pairs if both.records[i].get("hard_negative")]
-    assert len(hard_pairs) * 2 == n_hard  # each hard pair once
-    for i, j in hard_pairs:
-        assert both.records[i]["pair"] == both.records[j]["file"] and both.labels[i] == both.labels[j] == 0
-    assert len(sampler.pairs) == len(PairedBatchSampler(plain.records, 4, torch.Generator()).pairs) + len(hard_pairs)
-    with pytest.raises(ValueError, match="hard_negatives"):
-        TrainConfig(hard_negatives="yes")
+    extra_pairs = [(i, j) for i, j in sampler.pairs if both.records[i].get(marker)]
+    assert len(extra_pairs) * 2 == n_extra  # each pair once
+    for i, j in extra_pairs:
+        assert both.records[i]["pair"] == both.records[j]["file"] and {both.labels[i], both.labels[j]} == labels
+    assert len(sampler.pairs) == len(PairedBatchSampler(plain.records, 4, torch.Generator()).pairs) + len(extra_pairs)
+    with pytest.raises(ValueError, match=key):
+        TrainConfig(**{key: "yes"})
 
 
 def test_check_flags_a_hard_negative_whose_twin_is_a_positive(with_hard, tmp_path):

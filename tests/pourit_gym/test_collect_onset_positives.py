@@ -8,13 +8,9 @@ from pathlib import Path
 
 import cv2
 import pytest
-import torch
 
-from perception.data.datasets import LiquidClassificationDataset
 from perception.data.format import SPLITS, read_manifest
 from perception.data.tools import check_dataset
-from perception.training.config import TrainConfig
-from perception.training.loop import PairedBatchSampler
 from pourit_gym.collect import ONSET_MIN_PIXELS, CollectConfig
 
 
@@ -51,32 +47,18 @@ def test_onset_positives_are_early_stream_frames_with_their_empty_twins_in_train
     assert check_dataset(with_onset).ok
 
 
-def test_without_onset_positives_every_other_file_is_byte_identical(with_onset, small_dataset):
-    for split in SPLITS:
-        kept = [r for r in read_manifest(with_onset / split)
-                if not r.get("onset_positive") and not r.get("hard_negative")]
-        assert kept == read_manifest(small_dataset / split)  # the same records, in the same order
-        for r in kept:
-            assert (small_dataset / split / r["file"]).read_bytes() == (with_onset / split / r["file"]).read_bytes()
+def test_onset_positives_come_last_and_need_a_count(with_onset):
+    # that every other record and file is byte-identical to the plain dataset's is checked, for both extras of this
+    # shared dataset, by test_collect_hard_negatives.py::test_without_hard_negatives_every_other_file_is_byte_identical
     records = read_manifest(with_onset / "train")
     first = next(i for i, r in enumerate(records) if r.get("onset_positive"))
-    assert all(r.get("onset_positive") for r in records[first:])  # they come last
+    assert all(r.get("onset_positive") for r in records[first:])  # after the hard negatives too
     with pytest.raises(ValueError, match="onset_positives_per_episode"):
         CollectConfig.small(onset_positives_per_episode=-1)
 
 
-def test_training_reads_onset_positives_only_when_asked_and_pairs_them(with_onset):
-    plain = LiquidClassificationDataset(with_onset, "train", augment=False)
-    both = LiquidClassificationDataset(with_onset, "train", augment=False, onset_positives=True)
-    n_onset = len(_onset(with_onset, "train"))
-    assert len(both) == len(plain) + n_onset and not any(r.get("onset_positive") for r in plain.records)
-    sampler = PairedBatchSampler(both.records, 4, torch.Generator().manual_seed(0))
-    onset_pairs = [(i, j) for i, j in sampler.pairs if both.records[i].get("onset_positive")]
-    assert len(onset_pairs) * 2 == n_onset
-    for i, j in onset_pairs:
-        assert both.records[i]["pair"] == both.records[j]["file"] and {both.labels[i], both.labels[j]} == {0.0, 1.0}
-    with pytest.raises(ValueError, match="onset_positives"):
-        TrainConfig(onset_positives=1)
+# that training reads them only with the config key onset_positives, and pairs each with its twin: the
+# parametrised test_collect_hard_negatives.py::test_training_reads_an_extra_only_when_asked_and_pairs_it
 
 
 def test_check_flags_an_onset_positive_paired_with_an_ordinary_negative(with_onset, tmp_path):
