@@ -198,28 +198,53 @@ def paired_table(paired: dict) -> str:
     return "\n".join(lines)
 
 
-def merge(paths: list[Path], out: Path | None = None) -> dict:
-    """One table from several runs' JSON (e.g. one method per run); they must share episodes and seed."""
+def merge(paths: list[Path], out: Path | None = None, episode_paths: list[Path] | None = None,
+          episodes_out: Path | None = None) -> dict:
+    """One table from several runs' JSON (e.g. one method per run); they must share episodes, seed, scene and
+    camera rate. With ``episode_paths`` (the runs' ``--episodes-out`` files) the paired comparisons are computed over
+    every row of the merged table, and ``episodes_out`` gets the records together."""
     runs = [json.loads(Path(p).read_text()) for p in paths]
-    keys = {(r["episodes"], r["seed"]) for r in runs}
+    keys = {(r["episodes"], r["seed"], r.get("scene", "seen"), r.get("perception_hz")) for r in runs}
     if len(keys) != 1:
-        raise ValueError(f"runs differ in (episodes, seed): {sorted(keys)}; only like runs can be merged")
+        raise ValueError(f"runs differ in (episodes, seed, scene, perception_hz): {sorted(keys, key=str)}; only "
+                         "like runs can be merged")
     table: dict = {}
     for r in runs:
+        overlap = set(table) & set(r["table"])
+        if overlap:
+            raise ValueError(f"rows {sorted(overlap)} are in more than one run; merge each row once")
         table.update(r["table"])
-    episodes, seed = keys.pop()
+    table = {m: table[m] for m in sorted(table, key=list(METHODS).index)}  # the rows in the usual order
+    episodes, seed, scene, perception_hz = keys.pop()
     motions = [s for s in MOTIONS if all(s in row for row in table.values())]
+    records = [json.loads(line) for p in episode_paths or [] for line in Path(p).read_text().splitlines() if line]
+    if episode_paths:
+        counted = {m: sum(1 for r in records if r["method"] == m) for m in table}
+        short = {m: n for m, n in counted.items() if n != episodes * len(motions)}
+        if short or {r["method"] for r in records} - set(table):
+            raise ValueError(f"the episode files do not hold the merged rows' episodes ({episodes} a cell): "
+                             f"{short or sorted({r['method'] for r in records} - set(table))}")
+    paired = paired_comparisons(records) if records else {}
     elapsed = sum(r.get("elapsed_s", 0.0) for r in runs)
     md = markdown(table, motions, episodes, seed)
+    if any(paired.values()):
+        md += "\n\nPaired differences (points, all motions) [95 % interval], McNemar's exact p:\n\n"
+        md += paired_table(paired)
     md += f"\n\n{elapsed / 60:.1f} min in all ({len(runs)} runs) on {platform.machine()}"
     print(md)
-    merged = {"episodes": episodes, "seed": seed, "scene": runs[0].get("scene", "seen"), "motions": motions,
+    command = "python -m benchmarks.pouring_success --merge " + " ".join(str(p) for p in paths)
+    if episode_paths:
+        command += " --merge-episodes " + " ".join(str(p) for p in episode_paths)
+    merged = {"episodes": episodes, "seed": seed, "scene": scene, "motions": motions, "perception_hz": perception_hz,
               "elapsed_s": elapsed, "machine": runs[0].get("machine"), "workers": runs[0].get("workers"),
-              "command": "python -m benchmarks.pouring_success --merge " + " ".join(str(p) for p in paths),
-              "table": table}
+              "command": "; ".join([*(r["command"] for r in runs), command]), "table": table}
+    if paired:
+        merged["paired"] = paired
     if out:
         write_text_atomic(out, json.dumps(merged, indent=2))
         write_text_atomic(out.with_suffix(".md"), md + "\n")
+    if episodes_out and records:
+        write_text_atomic(episodes_out, "".join(json.dumps(r) + "\n" for r in records))
     return merged
 
 
@@ -245,9 +270,17 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--episodes-out", type=Path, default=None, help="every episode as JSON lines")
     parser.add_argument("--merge", type=Path, nargs="+", default=None, metavar="JSON",
                         help="combine tables written by earlier runs (same episodes and seed) instead of running")
+    parser.add_argument("--merge-episodes", type=Path, nargs="+", default=None, metavar="JSONL",
+                        help="with --merge: the runs' --episodes-out files, for the paired comparisons of every "
+                             "merged row (and --episodes-out writes them together)")
     args = parser.parse_args(argv)
+    if args.merge_episodes and not args.merge:
+        parser.error("--merge-episodes goes with --merge")
     if args.merge:
-        return merge(args.merge, args.json)
+        try:
+            return merge(args.merge, args.json, args.merge_episodes, args.episodes_out)
+        except ValueError as exc:
+            parser.error(str(exc))
     from pourit_gym.scene_config import resolve_scene
 
     try:  # every argument checked before the progress bar: a mistake is the one line, not a 0 % bar and a traceback

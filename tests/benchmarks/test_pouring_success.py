@@ -64,11 +64,22 @@ def test_ppo_example_trains_and_plugs_into_the_evaluation(tmp_path):
 def test_runs_merge_into_one_table(tmp_path):
     for m in ("pose-only", "oracle"):
         pouring_success.main(["--episodes", "1", "--methods", m, "--motions", "static", "--workers", "1",
-                              "--json", str(tmp_path / f"{m}.json")])
-    merged = pouring_success.main(["--merge", str(tmp_path / "pose-only.json"), str(tmp_path / "oracle.json"),
+                              "--json", str(tmp_path / f"{m}.json"), "--episodes-out", str(tmp_path / f"{m}.jsonl")])
+    merged = pouring_success.main(["--merge", str(tmp_path / "oracle.json"), str(tmp_path / "pose-only.json"),
                                    "--json", str(tmp_path / "all.json")])
-    assert set(merged["table"]) == {"pose-only", "oracle"}
+    assert list(merged["table"]) == ["pose-only", "oracle"] and "paired" not in merged  # in the usual order
     assert pouring_success.METHODS["oracle"].label in (tmp_path / "all.md").read_text()
+    # with the runs' episodes, every merged row is compared with the references, as one run would have
+    runs = [tmp_path / f"{m}.json" for m in ("pose-only", "oracle")]
+    episodes = [tmp_path / f"{m}.jsonl" for m in ("pose-only", "oracle")]
+    both = pouring_success.merge(runs, tmp_path / "both.json", episodes, tmp_path / "both.jsonl")
+    records = [json.loads(line) for p in episodes for line in p.read_text().splitlines()]
+    assert both["paired"] == pouring_success.paired_comparisons(records) and both["paired"]["pose-only"]["oracle"]
+    assert (tmp_path / "both.jsonl").read_text().splitlines() == [json.dumps(r) for r in records]
+    with pytest.raises(ValueError, match="do not hold"):
+        pouring_success.merge(runs, None, episodes[:1])  # the oracle row's episodes are missing
+    with pytest.raises(ValueError, match="more than one run"):
+        pouring_success.merge([runs[0], runs[0]])
     pouring_success.main(["--episodes", "2", "--methods", "pose-only", "--motions", "static", "--workers", "1",
                           "--json", str(tmp_path / "two.json")])
     with pytest.raises(ValueError, match="episodes, seed"):
