@@ -225,6 +225,7 @@ def merge(paths: list[Path], out: Path | None = None, episode_paths: list[Path] 
             raise ValueError(f"the episode files do not hold the merged rows' episodes ({episodes} a cell): "
                              f"{short or sorted({r['method'] for r in records} - set(table))}")
     paired = paired_comparisons(records) if records else {}
+    paired = {m: paired[m] for m in table if m in paired}  # the table's order
     elapsed = sum(r.get("elapsed_s", 0.0) for r in runs)
     md = markdown(table, motions, episodes, seed)
     if any(paired.values()):
