@@ -265,7 +265,8 @@ def _dry_steps(rng: np.random.Generator, flowing: list[int], dry: list[int], k: 
 
 def _onset_candidates(flowing: list[int], chosen: list[int]) -> list[int]:
     """The stream's first :data:`ONSET_STEPS` steps with liquid in flight that the positives did not draw."""
-    return [t for t in flowing[:ONSET_STEPS] if t not in set(chosen)]
+    drawn = set(chosen)
+    return [t for t in flowing[:ONSET_STEPS] if t not in drawn]
 
 
 def _write_png(path: Path, image: np.ndarray) -> None:

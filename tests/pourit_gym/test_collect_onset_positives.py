@@ -1,5 +1,9 @@
 """Onset positives (off by default): frames of the stream's first steps beside their empty twins, in train
-only, and nothing else moves."""
+only, and nothing else moves.
+
+That training reads them only with the config key ``onset_positives``, and pairs each with its twin, is checked with
+the hard negatives' by the parametrised
+``test_collect_hard_negatives.py::test_training_reads_an_extra_only_when_asked_and_pairs_it``."""
 
 from __future__ import annotations
 
@@ -55,10 +59,6 @@ def test_onset_positives_come_last_and_need_a_count(with_onset):
     assert all(r.get("onset_positive") for r in records[first:])  # after the hard negatives too
     with pytest.raises(ValueError, match="onset_positives_per_episode"):
         CollectConfig.small(onset_positives_per_episode=-1)
-
-
-# that training reads them only with the config key onset_positives, and pairs each with its twin: the
-# parametrised test_collect_hard_negatives.py::test_training_reads_an_extra_only_when_asked_and_pairs_it
 
 
 def test_check_flags_an_onset_positive_paired_with_an_ordinary_negative(with_onset, tmp_path):
