@@ -25,10 +25,14 @@ from perception.models.mit import load_checkpoint
 from perception.training.checkpoint_config import read_checkpoint_config
 from perception.training.config import TrainConfig
 
-__all__ = ["Teacher", "TEACHER_KEYS", "load_teacher", "frozen_teacher", "init_from_teacher"]
+__all__ = ["Teacher", "TEACHER_KEYS", "SCRATCH_FREE_KEYS", "load_teacher", "frozen_teacher", "init_from_teacher"]
 
 # what a teacher must share with its student: the architecture and the input the CAM is read on
 TEACHER_KEYS = ("backbone", "last_stride", "third_stride", "dilations", "image_size", "roi", "roi_margin")
+# what a student that starts from scratch (student_init "scratch") may change: the CNN's dilations widen or narrow
+# its receptive field without moving its maps' geometry (same backbone, same strides), so a narrow-field teacher,
+# which places its CAM reliably, can teach a wide-field student (docs/experiments.md, "Why stage-1 seeds fail")
+SCRATCH_FREE_KEYS = ("dilations",)
 
 
 @dataclass
@@ -73,7 +77,8 @@ def load_teacher(cfg: TrainConfig, teacher_class: type[CamMethod] = CamMethod,
         also = f" (or a {cfg.method!r} model of a previous round)" if next_round_of is not None else ""
         raise ValueError(f"{where} is a {tcfg.method!r} model ({type(method).__name__}); method {cfg.method!r} "
                          f"needs a {teacher_class.__name__} teacher{also}")
-    bad = [f"{k} {getattr(tcfg, k)!r} there vs {getattr(cfg, k)!r} here" for k in TEACHER_KEYS
+    shared = [k for k in TEACHER_KEYS if cfg.student_init == "teacher" or k not in SCRATCH_FREE_KEYS]
+    bad = [f"{k} {getattr(tcfg, k)!r} there vs {getattr(cfg, k)!r} here" for k in shared
            if getattr(tcfg, k) != getattr(cfg, k)]
     if bad:
         raise ValueError(f"{where} does not fit this config: {'; '.join(bad)}")

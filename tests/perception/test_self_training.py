@@ -74,6 +74,24 @@ def test_the_student_starts_as_its_teacher(teachers):
     assert not method.teacher.model.training and not any(p.requires_grad for p in method.teacher.model.parameters())
 
 
+def test_a_narrow_field_teacher_teaches_a_wide_field_student_from_scratch_only(small_dataset, tmp_path):
+    narrow = train(TrainConfig(method="cam", dilations=(1, 1, 2, 2), **{**BASE, **CNN}), small_dataset,
+                   tmp_path / "narrow", progress=False)
+    with pytest.raises(ValueError, match=r"dilations \(1, 1, 2, 2\) there vs None here"):
+        # starting from the teacher's weights needs the teacher's field
+        train(_student(narrow, method="cam_st", **CNN), small_dataset, tmp_path / "bad", progress=False)
+    with pytest.raises(ValueError, match="image_size 48 there vs 64 here"):  # from scratch too, the same input
+        train(_student(narrow, method="cam_st", student_init="scratch", image_size=64, **CNN), small_dataset,
+              tmp_path / "bad", progress=False, overwrite=True)
+    cfg = _student(narrow, method="cam_st", student_init="scratch", **CNN)
+    method = make_method(cfg)
+    student = method.build_model()
+    method.prepare(student)
+    field = lambda model: tuple(stage[0].conv1[0].dilation[0] for stage in model.encoder.stages)  # noqa: E731
+    assert field(method.teacher.model) == (1, 1, 2, 2) and field(student) == (1, 2, 4, 8)
+    train(cfg, small_dataset, tmp_path / "wide", progress=False)
+
+
 def test_a_further_round_takes_the_previous_student_as_its_teacher(small_dataset, teachers, tmp_path):
     first = train(_student(teachers["cam_cnn"], method="cam_st", **CNN), small_dataset, tmp_path / "r1",
                   progress=False)
