@@ -30,8 +30,9 @@ __all__ = ["Teacher", "TEACHER_KEYS", "SCRATCH_FREE_KEYS", "load_teacher", "froz
 # what a teacher must share with its student: the architecture and the input the CAM is read on
 TEACHER_KEYS = ("backbone", "last_stride", "third_stride", "dilations", "image_size", "roi", "roi_margin")
 # what a student that starts from scratch (student_init "scratch") may change: the CNN's dilations widen or narrow
-# its receptive field without moving its maps' geometry (same backbone, same strides), so a narrow-field teacher,
-# which places its CAM reliably, can teach a wide-field student (docs/experiments.md, "Why stage-1 seeds fail")
+# its receptive field without moving its maps' geometry (same backbone, same strides), so a narrow-field teacher
+# (a CAM placed more often on the stream, but coarser) can teach a wide-field student (docs/experiments.md, "Why
+# stage-1 seeds fail")
 SCRATCH_FREE_KEYS = ("dilations",)
 
 
