@@ -213,6 +213,9 @@ def cmd_pick(args: argparse.Namespace) -> int:
     from perception.training.picking import pick_run
 
     best, scores = pick_run(args.runs)
+    if args.seed_only:
+        print(best.seed)
+        return 0
     if not args.path_only:
         for s in scores:
             mark = "  <- picked" if s is best else ""
@@ -507,8 +510,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("pick", help="pick one of several seeds' runs of one recipe by validation mIoU "
                        "(stage-1 restarts)", formatter_class=fmt)
     p.add_argument("runs", type=Path, nargs="+", metavar="RUN", help="run folders (select best_validation)")
-    p.add_argument("--path-only", action="store_true",
-                   help="print only the picked model.pt (for --teacher \"$(pourit pick ... --path-only)\")")
+    only = p.add_mutually_exclusive_group()
+    only.add_argument("--path-only", action="store_true",
+                      help="print only the picked model.pt (for --teacher \"$(pourit pick ... --path-only)\")")
+    only.add_argument("--seed-only", action="store_true",
+                      help="print only the picked run's seed (a branch from a picked warm-up trains with it)")
     p.set_defaults(func=cmd_pick)
 
     from perception.registry import learned_models

@@ -11,10 +11,11 @@
     # --method overrides it): stage 1, then stage 2 on the frozen stage-1 CAM that --teacher (or the config's
     # teacher_checkpoint) names
     C=perception/recipes/stages
-    pourit train --config $C/pourit_cnn.json --seed 0 --out runs/pourit_cnn_s0
-    pourit train --config $C/pourit_cnn.json --seed 3 --out runs/pourit_cnn_s3   # a restart
-    pourit pick runs/pourit_cnn_s0 runs/pourit_cnn_s3     # the better on validation teaches stage 2
-    pourit train --config $C/pourit_cnn.json --method cam --out runs/cam_cnn
+    pourit train --config $C/pourit_cnn.json --seed 0 --stop-at 600 --out runs/pourit_w0   # a warm-up
+    pourit train --config $C/pourit_cnn.json --seed 3 --stop-at 600 --out runs/pourit_w3   # its restart
+    pourit pick runs/pourit_w0 runs/pourit_w3            # the better on validation trains on (say seed 3):
+    pourit train --config $C/pourit_cnn.json --seed 3 --init runs/pourit_w3/state.pt --out runs/pourit_cnn_s0
+    pourit train --config $C/cam_cnn.json --out runs/cam_cnn
     pourit train --config $C/pourit_st_cnn.json --teacher runs/pourit_cnn_s0/model.pt --out runs/pst
     pourit train --config $C/cam_st_cnn.json --teacher runs/cam_cnn/model.pt --out runs/cam_st_cnn
     pourit train --config $C/supervised_cnn.json --out runs/supervised_cnn

@@ -14,10 +14,13 @@ declarative: a line saying what it makes, the seed that ships, and its stages in
 A training stage is one ``pourit train`` run: its stage ``config`` (relative to the recipe; grouped, see
 :mod:`perception.training.config`), the ``seed`` rule (``"S"``, the seed reproduced, or ``"S+N"``), and, as
 ``pourit train``'s flags, an optional ``method`` and ``threads``, a ``teacher`` (an earlier stage whose model.pt
-teaches it), ``stop_at`` (a shared warm-up) and ``init`` (an earlier ``stop_at`` stage it branches from). A stage
-with ``shared`` is the same run in every recipe that names it (the MiT-B0 warm-up), trained once. A ``pick`` stage
-trains nothing: it is the earlier stage, among those it lists (seeds of one config), with the best validation mIoU
-(:mod:`perception.training.picking`). The last stage is the model.
+teaches it), ``stop_at`` (a warm-up) and ``init`` (an earlier ``stop_at`` stage it branches from, or a pick among
+such stages). A stage with ``shared`` is the same run in every recipe that names it (the MiT-B0 warm-up), trained
+once. A ``pick`` stage trains nothing: it is the earlier stage, among those it lists (seeds of one config), with the
+best validation mIoU (:mod:`perception.training.picking`). A stage branching from a pick has no ``seed`` rule: it
+continues the picked warm-up, so it trains with that warm-up's seed (a branch continues its warm-up's schedule and
+draws) — PourIt!'s stage-1 restarts are picked this way after their first 600 iterations, so that only the picked
+seed trains to the end. The last stage is the model.
 
 :func:`reproduce` runs the stages into ``RUNS/KEY_sS/STAGE/`` (a shared stage: ``RUNS/shared/NAME_sS/``), each a
 normal ``pourit train`` run folder, then copies the last one's ``model.pt`` and config to ``RUNS/KEY_sS/model.pt``
@@ -56,6 +59,7 @@ RECIPE_KEYS = ("description", "shipped_seed", "stages")
 STAGE_KEYS = ("name", "config", "seed", "method", "threads", "teacher", "stop_at", "init", "shared", "pick")
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 _SEED = re.compile(r"^S(?:\+(\d+))?$")
+PICKED = "picked"  # the seed rule of a stage branching from a pick: the picked warm-up's seed
 
 
 @dataclass(frozen=True)
@@ -74,6 +78,9 @@ class Stage:
     pick: tuple[str, ...] = ()
 
     def seed_for(self, seed: int) -> int:
+        if self.seed == PICKED:
+            raise ValueError(f"stage {self.name!r} trains with the seed of the warm-up its pick chose: it is known "
+                             "once that pick is made")
         offset = _SEED.match(self.seed).group(1)
         return seed + int(offset or 0)
 
@@ -115,6 +122,7 @@ class StagePlan:
     status: str = ""  # "new", "done", "interrupted", "redo" (to train again), "other" (a run of other settings)
     why: str = ""
     model: Path | None = None  # what it gives the next stages: its model.pt (a pick: the picked one's)
+    seed: int | None = None  # the seed it trains with (a pick: the picked run's, once made)
     inputs: dict[str, Path] = field(default_factory=dict)
 
 
@@ -167,13 +175,11 @@ def _stage(raw: Any, where: str, folder: Path, before: list[Stage]) -> Stage:
     if name in earlier:
         raise _fail(where, f"field 'name': a stage {name!r} comes earlier")
 
-    def earlier_stage(key: str, training: bool = False) -> str:
+    def earlier_stage(key: str) -> str:
         ref = raw[key]
         if ref not in earlier:
             raise _fail(where, f"field {key!r} names {ref!r}, which is not an earlier stage "
                         f"({', '.join(earlier) or 'none'})")
-        if training and earlier[ref].pick:
-            raise _fail(where, f"field {key!r} names {ref!r}, a pick: it must name a training stage")
         return ref
 
     if "pick" in raw:
@@ -199,8 +205,13 @@ def _stage(raw: Any, where: str, folder: Path, before: list[Stage]) -> Stage:
         read_config_file(config)  # its errors now, naming the recipe (the config is built when the stage is planned)
     except ValueError as exc:
         raise _fail(where, f"field 'config': {exc}") from None
-    seed = raw.get("seed", "S")
-    if not (isinstance(seed, str) and _SEED.match(seed)):
+    init = earlier_stage("init") if "init" in raw else None
+    init_pick = init is not None and bool(earlier[init].pick)
+    seed = raw.get("seed", PICKED if init_pick else "S")
+    if init_pick and "seed" in raw:
+        raise _fail(where, f"field 'seed': a stage branching from the pick {init!r} trains with the seed of the "
+                    "warm-up it picks, so it has no seed rule")
+    if not init_pick and not (isinstance(seed, str) and _SEED.match(seed)):
         raise _fail(where, f"field 'seed' must be 'S' or 'S+N' (S: the seed reproduced), got {seed!r}")
     method = raw.get("method")
     if method is not None and method not in METHODS:
@@ -212,9 +223,11 @@ def _stage(raw: Any, where: str, folder: Path, before: list[Stage]) -> Stage:
     if shared is not None and not (isinstance(shared, str) and _NAME.match(shared)):
         raise _fail(where, f"field 'shared' must be a name, got {shared!r}")
     teacher = earlier_stage("teacher") if "teacher" in raw else None
-    init = earlier_stage("init", training=True) if "init" in raw else None
-    if init is not None and earlier[init].stop_at is None:
-        raise _fail(where, f"field 'init' names {init!r}, which has no 'stop_at': only a warm-up is branched from")
+    if init is not None:
+        warmups = [earlier[n] for n in earlier[init].pick] if init_pick else [earlier[init]]
+        if any(w.stop_at is None for w in warmups):
+            what = f"the pick {init!r} of stages without" if init_pick else f"{init!r}, which has no"
+            raise _fail(where, f"field 'init' names {what} 'stop_at': only a warm-up is branched from")
     return Stage(name=name, config=config, seed=seed, method=method, threads=raw.get("threads"), teacher=teacher,
                  stop_at=raw.get("stop_at"), init=init, shared=shared)
 
@@ -288,11 +301,13 @@ def _plan_stage(recipe: Recipe, stage: Stage, seed: int, runs, data, by_name: di
         cands = tuple(by_name[n].out for n in stage.pick)
         p = StagePlan(stage, None, candidates=cands)
         p.command = (f"{_variable(stage)}=$(pourit pick {' '.join(_shown(c) for c in cands)} --path-only)")
+        if any(s.init == stage.name for s in recipe.stages):  # a branch needs the picked warm-up's seed too
+            p.command += f"; {_variable(stage)}_SEED=$(pourit pick {' '.join(_shown(c) for c in cands)} --seed-only)"
         if all(by_name[n].status == "done" for n in stage.pick):
             from perception.training.picking import pick_run
 
             best, _ = pick_run(list(cands))
-            p.model, p.status = best.model, "done"
+            p.model, p.seed, p.status = best.model, best.seed, "done"
         else:
             p.status = "new"
         return p
@@ -307,16 +322,30 @@ def _plan_stage(recipe: Recipe, stage: Stage, seed: int, runs, data, by_name: di
         else:  # a pick not made yet: its command sets a shell variable
             p.teacher = f"${_variable(up.stage)}"
             teacher_flag = f'"{p.teacher}"'
+    init_flag = seed_flag = None
+    p.seed = None if stage.seed == PICKED else stage.seed_for(seed)
     if stage.init is not None:
-        p.init = p.inputs["init"] = by_name[stage.init].out / "state.pt"
-    p.config = TrainConfig.from_file(stage.config, method=stage.method, seed=stage.seed_for(seed),
-                                     threads=stage.threads,
-                                     teacher_checkpoint=str(p.teacher) if p.teacher is not None else None)
-    flags = [("--config", _shown(stage.config)), ("--method", stage.method), ("--seed", stage.seed_for(seed)),
+        up = by_name[stage.init]
+        if up.stage.pick:  # branch from the picked warm-up, with its seed
+            p.seed = up.seed
+            if up.model is not None:
+                p.init = p.inputs["init"] = up.model.parent / "state.pt"
+            else:  # not picked yet: the pick's command sets both shell variables
+                init_flag, seed_flag = f'"$(dirname "${_variable(up.stage)}")/state.pt"', f'"${_variable(up.stage)}_SEED"'
+        else:
+            p.init = p.inputs["init"] = up.out / "state.pt"
+    if p.seed is None:  # a branch whose pick is not made yet: nothing to train, nothing its folder can be checked against
+        p.status = "new"
+    else:
+        p.config = TrainConfig.from_file(stage.config, method=stage.method, seed=p.seed, threads=stage.threads,
+                                         teacher_checkpoint=str(p.teacher) if p.teacher is not None else None)
+    flags = [("--config", _shown(stage.config)), ("--method", stage.method), ("--seed", seed_flag or p.seed),
              ("--threads", stage.threads), ("--teacher", teacher_flag), ("--stop-at", stage.stop_at),
-             ("--init", _shown(p.init) if p.init is not None else None),
+             ("--init", init_flag or (_shown(p.init) if p.init is not None else None)),
              ("--data", _shown(data if data is not None else DEFAULT_DATA)), ("--out", _shown(out))]
     p.command = "pourit train " + " ".join(f"{k} {v}" for k, v in flags if v is not None)
+    if p.seed is None:
+        return p
     upstream_pending = any(by_name[n].status != "done" for n in (stage.teacher, stage.init) if n)
     p.status, p.why = ("new", "") if upstream_pending and not (out / "resume.pt").exists() else _status(p)
     return p
@@ -418,7 +447,7 @@ def reproduce(recipe: Recipe, seed: int | None = None, data: str | Path | None =
             from perception.training.picking import pick_run
 
             best, scores = pick_run(list(p.candidates))
-            p.model, p.status = best.model, "done"
+            p.model, p.seed, p.status = best.model, best.seed, "done"
             shown = ", ".join(f"{_shown(s.run)} {s.val_miou:.1f}" for s in scores)
             say(f"{head}: picked {_shown(best.model)} (validation mIoU: {shown})")
             continue

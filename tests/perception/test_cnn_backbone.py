@@ -76,7 +76,7 @@ def test_the_cnn_recipe_configs_parse_and_build():
     from perception.training.config import STAGE_CONFIGS
 
     names = {p.name for p in STAGE_CONFIGS.glob("*_cnn.json")}
-    stages = {"pourit_cnn.json", "pourit_st_cnn.json", "pourit_st_round4_cnn.json", "cam_st_cnn.json",
+    stages = {"pourit_cnn.json", "cam_cnn.json", "pourit_st_cnn.json", "pourit_st_round4_cnn.json", "cam_st_cnn.json",
               "cam_st_round4_cnn.json", "supervised_cnn.json"}
     assert stages | {"base_cnn.json", "stage2_cnn.json"} <= names  # the stages, and the settings they share
     for name in sorted(names):

@@ -92,10 +92,20 @@ OLD_CONFIGS = {  # perception/configs/*.json before the recipes (git show b1ee5a
 }
 
 
+# stage configs whose settings moved or changed since the flat files: the old pourit_cnn is cam's stage 1 now
+# (cam_cnn.json, method cam); pourit's stage 1 pools the top 25 % of locations (docs/experiments.md)
+MOVED = {"pourit_cnn": ("cam_cnn", {"method": "cam"})}
+CHANGED = {"pourit_cnn": {"topk_fraction": 0.25}}
+
+
 def test_every_grouped_stage_config_is_the_flat_config_it_replaced():
     assert {p.stem for p in STAGE_CONFIGS.glob("*.json")} >= set(OLD_CONFIGS)
     for name, flat in OLD_CONFIGS.items():
-        assert TrainConfig.from_file(STAGE_CONFIGS / f"{name}.json") == TrainConfig.from_dict(flat), name
+        assert TrainConfig.from_file(STAGE_CONFIGS / f"{name}.json") == \
+            TrainConfig.from_dict({**flat, **CHANGED.get(name, {})}), name
+    for name, (now, changed) in MOVED.items():
+        assert TrainConfig.from_file(STAGE_CONFIGS / f"{now}.json") == \
+            TrainConfig.from_dict({**OLD_CONFIGS[name], **changed}), name
     assert DEFAULT_CONFIG == STAGE_CONFIGS / "pourit_b0.json"
 
 
@@ -160,10 +170,15 @@ def test_every_learned_model_has_a_recipe_whose_last_stage_is_its_method_and_bac
         final = plan(recipe, recipe.shipped_seed, runs="runs")[-1]
         assert (final.config.method, final.config.backbone) == (MODELS[key].method, MODELS[key].backbone), key
     pourit = recipe_for("pourit")
-    assert [s.name for s in pourit.stages] == ["stage1", "stage1_restart", "stage1_pick", "round1", "round2",
-                                               "round3", "round4", "round5"]
-    assert [s.seed_for(2) for s in pourit.stages if not s.pick] == [2, 5, 2, 2, 2, 2, 2]
-    assert pourit.stage("stage1_pick").pick == ("stage1", "stage1_restart")
+    assert [s.name for s in pourit.stages] == ["stage1_warmup", "stage1_warmup_restart", "stage1_pick", "stage1",
+                                               "round1", "round2", "round3", "round4", "round5"]
+    assert [s.seed_for(2) for s in pourit.stages if not s.pick and not s.init] == [2, 5, 2, 2, 2, 2, 2]
+    assert pourit.stage("stage1_pick").pick == ("stage1_warmup", "stage1_warmup_restart")
+    assert [pourit.stage(n).stop_at for n in pourit.stage("stage1_pick").pick] == [600, 600]
+    branch = pourit.stage("stage1")  # the picked warm-up trains on, with its own seed
+    assert branch.init == "stage1_pick" and branch.seed == "picked" and pourit.stage("round1").teacher == "stage1"
+    with pytest.raises(ValueError, match="seed of the warm-up its pick chose"):
+        branch.seed_for(2)
     warmups = {load_recipe(recipe_path(k)).stages[0] for k in learned_models() if k.endswith("-mitb0")}
     assert len(warmups) == 1 and next(iter(warmups)).stop_at == 1500  # one warm-up, shared by the four
 
@@ -195,7 +210,9 @@ def test_reproduce_dry_run_prints_every_stage_and_its_command(tmp_path, capsys):
     assert f"--teacher {tmp_path}/cam_s0/round3/model.pt" in commands[-1] and "cam_st_round4_cnn.json" in commands[-1]
     assert main(["reproduce", "pourit", "--seed", "1", "--dry-run", "--runs", str(tmp_path)]) == 0
     out = capsys.readouterr().out
-    assert "--seed 4 " in out and "STAGE1_PICK=$(pourit pick " in out and '--teacher "$STAGE1_PICK"' in out
+    assert "--seed 4 " in out and "STAGE1_PICK=$(pourit pick " in out and "STAGE1_PICK_SEED=$(pourit pick " in out
+    assert '--seed "$STAGE1_PICK_SEED" --init "$(dirname "$STAGE1_PICK")/state.pt"' in out
+    assert f"--teacher {tmp_path}/pourit_s1/stage1/model.pt" in out
     assert not (tmp_path / "cam_s0").exists()  # nothing run, nothing made
 
 
@@ -223,6 +240,10 @@ def _recipe(tmp_path: Path, stages: list, name: str = "tiny") -> Path:
     ([{"name": "a", "config": "nowhere.json"}], "config"),
     ([{"name": "a", "config": "c.json"}, {"name": "a", "config": "c.json"}], "name"),
     ([{"name": "a", "config": "c.json"}, {"name": "b", "config": "c.json", "init": "a"}], "init"),
+    ([{"name": "a", "config": "c.json"}, {"name": "p", "pick": ["a"]},
+      {"name": "b", "config": "c.json", "init": "p"}], "init"),  # a pick of stages that are not warm-ups
+    ([{"name": "a", "config": "c.json", "stop_at": 1}, {"name": "p", "pick": ["a"]},
+      {"name": "b", "config": "c.json", "init": "p", "seed": "S"}], "seed"),  # a branch from a pick has its seed
     ([{"name": "a", "config": "c.json"}, {"name": "p", "pick": ["a"], "seed": "S"}], "seed"),
     ([{"name": "a", "config": "c.json"}, {"name": "p", "pick": ["a", "q"]}], "pick"),
     ([{"name": "a", "config": "c.json"}, {"name": "b", "config": "c.json", "method": "cam"},
@@ -243,6 +264,35 @@ TINY = {"model": {"backbone": "cnn_s4", "third_stride": 1, "image_size": 48, "ro
         "optimiser": {"batch_size": 4},
         "schedule": {"iterations": 2, "warmup_iterations": 1, "lr_warmup_iterations": 1, "eval_every": 2,
                      "eval_images": 4, "threads": 1}}
+
+
+def test_a_branch_from_a_picked_warm_up_trains_on_with_the_picked_seed(small_dataset, tmp_path, capsys):
+    (tmp_path / "stages").mkdir()
+    (tmp_path / "stages" / "tiny.json").write_text(json.dumps({**TINY, "method": "cam", "selection": {"select": "best_validation"}}))
+    recipe = load_recipe(_recipe(tmp_path, [
+        {"name": "warmup", "config": "stages/tiny.json", "seed": "S", "stop_at": 1},
+        {"name": "warmup_restart", "config": "stages/tiny.json", "seed": "S+3", "stop_at": 1},
+        {"name": "pick", "pick": ["warmup", "warmup_restart"]},
+        {"name": "stage1", "config": "stages/tiny.json", "init": "pick"}]))
+    runs, lines = tmp_path / "runs", []
+    model = reproduce(recipe, 1, small_dataset, runs, progress=False, say=lines.append)
+    root = runs / "tiny_s1"
+    from perception.training.picking import pick_run
+
+    best, _ = pick_run([root / "warmup", root / "warmup_restart"])
+    assert lines[2].startswith("[3/4] pick: picked ") and str(best.model) in lines[2]
+    assert f"--seed {best.seed} --init {best.run}/state.pt" in lines[3]
+    branch = root / "stage1"
+    assert json.loads((branch / "config.json").read_text())["seed"] == best.seed
+    assert json.loads((branch / RECORD_FILE).read_text())["inputs"]["init"]["path"] == str(best.run / "state.pt")
+    warm_log = (best.run / "log.jsonl").read_text().splitlines()
+    assert (branch / "log.jsonl").read_text().splitlines()[:len(warm_log)] == warm_log  # it went on from there
+    assert model.read_bytes() == (branch / "model.pt").read_bytes()
+    assert main(["pick", str(root / "warmup"), str(root / "warmup_restart"), "--seed-only"]) == 0
+    assert capsys.readouterr().out.strip() == str(best.seed)
+    lines.clear()
+    reproduce(recipe, 1, small_dataset, runs, dry_run=True, say=lines.append)
+    assert sum("(done: skipped)" in line for line in lines) == 3 and f"--seed {best.seed} --init" in lines[-2]
 
 
 @pytest.mark.slow  # CI's 15-minute budget: run with --runslow
