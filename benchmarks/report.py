@@ -75,6 +75,50 @@ def _segmentation_block(data: dict) -> str:
             "threads. " + _provenance(data))
 
 
+# ----------------------------------------------------------------------------------------------- recipe seeds
+
+RECIPE_SEED_COLUMNS = ("test_seen", "test_unseen", "validation", "novel_probe")
+
+
+def recipe_seeds_table(data: dict) -> str:
+    """One row per training seed of a recipe (mIoU per column, liquid IoU, training time), then mean ± std and
+    the shipped checkpoint on the same images."""
+    cols = RECIPE_SEED_COLUMNS
+    short = " / ".join(c.removeprefix("test_") for c in cols)
+    lines = [f"| seed | stage 1 from seed | {' | '.join(cols)} | liquid IoU σ=0.5 ({short}) | training |",
+             "|---|---:|" + "---:|" * (len(cols) + 2)]
+
+    def liquid(scores: dict) -> str:
+        return " / ".join(f"{scores[c]['liquid_iou']:.1f}" for c in cols)
+
+    for row in data["seeds"]:
+        cells = " | ".join(f"{row['scores'][c]['mIoU']:.1f}" for c in cols)
+        lines.append(f"| {row['seed']} | {row['stage1_seed']} | {cells} | {liquid(row['scores'])} | "
+                     f"{row['training_s'] / 60:.0f} min |")
+    summ = data["summary"]
+
+    def spread(c: str, metric: str) -> str:
+        m, sd = summ[c][metric]["mean"], summ[c][metric]["std"]
+        return f"{m:.1f}" if sd is None else f"{m:.1f} ± {sd:.1f}"
+
+    n = len(data["seeds"])
+    lines.append(f"| mean ± std ({n} seeds) | | {' | '.join(spread(c, 'mIoU') for c in cols)} | "
+                 f"{' / '.join(spread(c, 'liquid_iou') for c in cols)} | {summ['training_s']['mean'] / 60:.0f} min |")
+    shipped = data["shipped"]["scores"]
+    cells = " | ".join(f"{shipped[c]['mIoU']:.1f}" for c in cols)
+    lines.append(f"| shipped (`{Path(data['shipped']['checkpoint']).name}`) | | {cells} | {liquid(shipped)} | |")
+    return "\n".join(lines)
+
+
+def _recipe_seeds_block(data: dict) -> str:
+    roots = ", ".join(f"{c} `{r}`" for c, r in data["data"].items())
+    return (recipe_seeds_table(data) + f"\n\nmIoU (%) as in the segmentation table, of `pourit reproduce "
+            f"{data['recipe']} --seed S` for each seed; std: the sample standard deviation over the seeds; "
+            f"novel_probe: the `test_unseen` split of the novel-probe dataset. Datasets: {roots}. Training: the "
+            "wall-clock time of the stages each seed trained (both warm-ups included), two seeds side by side on "
+            "the 2 cores, one thread each. " + _provenance(data))
+
+
 # ----------------------------------------------------------------------------------------------- pouring
 
 
@@ -221,6 +265,7 @@ class TableSpec:
 TABLES: dict[str, TableSpec] = {
     "segmentation": TableSpec("segmentation.json", _segmentation_block),
     "segmentation-novel": TableSpec("segmentation_novel.json", _segmentation_block),
+    "recipe-seeds": TableSpec("recipe_seeds.json", _recipe_seeds_block),
     "pouring": TableSpec("pouring_success.json", _pouring_block),
     "pouring-failures": TableSpec("pouring_success.json", _pouring_failures_block),
     "pouring-paired": TableSpec("pouring_success.json", _pouring_paired_block),
