@@ -331,10 +331,11 @@ def _plan_stage(recipe: Recipe, stage: Stage, seed: int, runs, data, by_name: di
             if up.model is not None:
                 p.init = p.inputs["init"] = up.model.parent / "state.pt"
             else:  # not picked yet: the pick's command sets both shell variables
-                init_flag, seed_flag = f'"$(dirname "${_variable(up.stage)}")/state.pt"', f'"${_variable(up.stage)}_SEED"'
+                var = _variable(up.stage)
+                init_flag, seed_flag = f'"$(dirname "${var}")/state.pt"', f'"${var}_SEED"'
         else:
             p.init = p.inputs["init"] = up.out / "state.pt"
-    if p.seed is None:  # a branch whose pick is not made yet: nothing to train, nothing its folder can be checked against
+    if p.seed is None:  # a branch whose pick is not made yet: nothing its folder can be checked against
         p.status = "new"
     else:
         p.config = TrainConfig.from_file(stage.config, method=stage.method, seed=p.seed, threads=stage.threads,

@@ -268,7 +268,8 @@ TINY = {"model": {"backbone": "cnn_s4", "third_stride": 1, "image_size": 48, "ro
 
 def test_a_branch_from_a_picked_warm_up_trains_on_with_the_picked_seed(small_dataset, tmp_path, capsys):
     (tmp_path / "stages").mkdir()
-    (tmp_path / "stages" / "tiny.json").write_text(json.dumps({**TINY, "method": "cam", "selection": {"select": "best_validation"}}))
+    tiny = {**TINY, "method": "cam", "selection": {"select": "best_validation"}}  # a pick reads validation scores
+    (tmp_path / "stages" / "tiny.json").write_text(json.dumps(tiny))
     recipe = load_recipe(_recipe(tmp_path, [
         {"name": "warmup", "config": "stages/tiny.json", "seed": "S", "stop_at": 1},
         {"name": "warmup_restart", "config": "stages/tiny.json", "seed": "S+3", "stop_at": 1},
