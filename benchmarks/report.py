@@ -102,7 +102,7 @@ def recipe_seeds_table(data: dict) -> str:
         return f"{m:.1f}" if sd is None else f"{m:.1f} ± {sd:.1f}"
 
     n = len(data["seeds"])
-    lines.append(f"| mean ± std ({n} seeds) | | {' | '.join(spread(c, 'mIoU') for c in cols)} | "
+    lines.append(f"| mean ± std ({n} seed{'s' if n != 1 else ''}) | | {' | '.join(spread(c, 'mIoU') for c in cols)} | "
                  f"{' / '.join(spread(c, 'liquid_iou') for c in cols)} | {summ['training_s']['mean'] / 60:.0f} min |")
     shipped = data["shipped"]["scores"]
     cells = " | ".join(f"{shipped[c]['mIoU']:.1f}" for c in cols)
