@@ -10,8 +10,8 @@ pourit --seed S`` gets one draw. This scores the models ``pourit reproduce RECIP
 liquid IoU at σ = 0.5) on ``test_seen``, ``test_unseen``, ``validation`` and the ``novel_probe`` images (the
 ``test_unseen`` split of a dataset collected on the novel-probe scene, ``data/probe_novel``), and the shipped
 checkpoint beside them on the same images. Each seed's training time is read from its stages' logs (the
-wall-clock seconds each stage that seed trained ran for, warm-ups and the restart included; on a 2-core machine
-running two seeds side by side, each on one thread, as the stage configs say).
+wall-clock seconds each stage that seed trained ran for, warm-ups and the restart included): it depends on what
+else the machine ran meanwhile, which the JSON cannot know — say so beside the table.
 """
 
 from __future__ import annotations

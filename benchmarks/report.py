@@ -77,13 +77,10 @@ def _segmentation_block(data: dict) -> str:
 
 # ----------------------------------------------------------------------------------------------- recipe seeds
 
-RECIPE_SEED_COLUMNS = ("test_seen", "test_unseen", "validation", "novel_probe")
-
-
 def recipe_seeds_table(data: dict) -> str:
     """One row per training seed of a recipe (mIoU per column, liquid IoU, training time), then mean ± std and
-    the shipped checkpoint on the same images."""
-    cols = RECIPE_SEED_COLUMNS
+    the shipped checkpoint on the same images; the columns are the ones the JSON names a dataset for."""
+    cols = list(data["data"])
     short = " / ".join(c.removeprefix("test_") for c in cols)
     lines = [f"| seed | stage 1 from seed | {' | '.join(cols)} | liquid IoU σ=0.5 ({short}) | training |",
              "|---|---:|" + "---:|" * (len(cols) + 2)]
@@ -115,8 +112,8 @@ def _recipe_seeds_block(data: dict) -> str:
     return (recipe_seeds_table(data) + f"\n\nmIoU (%) as in the segmentation table, of `pourit reproduce "
             f"{data['recipe']} --seed S` for each seed; std: the sample standard deviation over the seeds; "
             f"novel_probe: the `test_unseen` split of the novel-probe dataset. Datasets: {roots}. Training: the "
-            "wall-clock time of the stages each seed trained (both warm-ups included), two seeds side by side on "
-            "the 2 cores, one thread each. " + _provenance(data))
+            "wall-clock time of the stages each seed trained (both warm-ups included), from their logs. "
+            + _provenance(data))
 
 
 # ----------------------------------------------------------------------------------------------- pouring

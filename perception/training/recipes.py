@@ -335,9 +335,7 @@ def _plan_stage(recipe: Recipe, stage: Stage, seed: int, runs, data, by_name: di
                 init_flag, seed_flag = f'"$(dirname "${var}")/state.pt"', f'"${var}_SEED"'
         else:
             p.init = p.inputs["init"] = up.out / "state.pt"
-    if p.seed is None:  # a branch whose pick is not made yet: nothing its folder can be checked against
-        p.status = "new"
-    else:
+    if p.seed is not None:
         p.config = TrainConfig.from_file(stage.config, method=stage.method, seed=p.seed, threads=stage.threads,
                                          teacher_checkpoint=str(p.teacher) if p.teacher is not None else None)
     flags = [("--config", _shown(stage.config)), ("--method", stage.method), ("--seed", seed_flag or p.seed),
@@ -345,7 +343,8 @@ def _plan_stage(recipe: Recipe, stage: Stage, seed: int, runs, data, by_name: di
              ("--init", init_flag or (_shown(p.init) if p.init is not None else None)),
              ("--data", _shown(data if data is not None else DEFAULT_DATA)), ("--out", _shown(out))]
     p.command = "pourit train " + " ".join(f"{k} {v}" for k, v in flags if v is not None)
-    if p.seed is None:
+    if p.seed is None:  # a branch whose pick is not made yet: nothing its folder can be checked against
+        p.status = "new"
         return p
     upstream_pending = any(by_name[n].status != "done" for n in (stage.teacher, stage.init) if n)
     p.status, p.why = ("new", "") if upstream_pending and not (out / "resume.pt").exists() else _status(p)
