@@ -24,7 +24,7 @@ from pathlib import Path
 import torch
 
 from perception.cam.refinement import PixelAdaptiveRefinement, refine_cam
-from perception.data.datasets import LiquidSegmentationDataset
+from perception.data.datasets import LiquidSegmentationDataset, record_roi, record_source_body
 from perception.io.output_files import check_writable, write_text_atomic
 from perception.methods.base import CamMethod
 from perception.methods.loader import make_method
@@ -51,10 +51,11 @@ def load_cam_model(path: Path, what: str = "--teacher") -> Teacher:
 @torch.no_grad()
 def positive_maps(teacher: Teacher, dataset: str | Path, split: str, limit: int | None = None,
                   batch: int = 16, refine: bool = True, par_colour_scale: float = 0.3,
-                  par_resolution: float = 0.5) -> tuple[torch.Tensor, torch.Tensor]:
+                  par_resolution: float = 0.5, body_background: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
     """The teacher's maps (N, S, S) of the split's positives, refined by PAR as a student with that
     ``par_colour_scale`` and ``par_resolution`` would (``refine=False``: the CAM as it is), and their true liquid
-    masks (N, S, S) bool."""
+    masks (N, S, S) bool. ``body_background`` > 0: each map is 0 inside the source's estimated body, as a student
+    with that config labels it."""
     cfg = teacher.method.cfg
     ds = LiquidSegmentationDataset(dataset, split, roi=cfg.roi_spec, roi_size=cfg.image_size)
     positives = [i for i, r in enumerate(ds.records) if r.get("label") == 1][:limit]
@@ -67,7 +68,12 @@ def positive_maps(teacher: Teacher, dataset: str | Path, split: str, limit: int 
         images = torch.stack([it["image"] for it in items])
         labels = torch.ones(len(items), 1)
         cam = teacher.cam(images, labels)
-        maps.append(refine_cam(par, images, cam, labels.reshape(-1) > 0.5, par_resolution) if refine else cam)
+        refined = refine_cam(par, images, cam, labels.reshape(-1) > 0.5, par_resolution) if refine else cam
+        if body_background:
+            bodies = [record_source_body(ds.records[i], record_roi(ds.records[i], cfg.roi_spec, it["mask"].shape),
+                                         cfg.image_size, body_background) for i, it in zip(positives[start:], items)]
+            refined = refined.masked_fill(torch.stack(bodies), 0.0)
+        maps.append(refined)
         masks.append(torch.stack([it[key] for it in items]) == 1)
     return torch.cat(maps), torch.cat(masks)
 
@@ -100,6 +106,9 @@ def main(argv: list[str] | None = None) -> dict:
                         help="PAR's colour scale, as config par_colour_scale (default 0.3: AFA's)")
     parser.add_argument("--par-resolution", type=float, default=0.5, choices=(0.5, 1.0),
                         help="PAR's resolution, as config par_resolution (default 0.5: AFA's)")
+    parser.add_argument("--body-background", type=float, default=0.0, metavar="SCALE",
+                        help="label the source's estimated body (radius times SCALE) background, as config "
+                             "body_background (default 0: off)")
     parser.add_argument("--limit", type=int, default=None, help="positive frames (default: all)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default: 1)")
     parser.add_argument("--json", type=Path, default=None, help="write the results as JSON here")
@@ -112,8 +121,14 @@ def main(argv: list[str] | None = None) -> dict:
     torch.set_num_threads(args.threads)
     if not args.par_colour_scale > 0:
         parser.error(f"--par-colour-scale must be > 0, got {args.par_colour_scale}")
-    refined, truth = positive_maps(load_cam_model(args.teacher), args.dataset, args.split, args.limit,
-                                   par_colour_scale=args.par_colour_scale, par_resolution=args.par_resolution)
+    if args.body_background < 0:
+        parser.error(f"--body-background must be >= 0 (0: off), got {args.body_background}")
+    teacher = load_cam_model(args.teacher)
+    if args.body_background and not teacher.method.cfg.roi:
+        parser.error(f"--body-background labels the source body in the ROI crop; {args.teacher} reads whole frames")
+    refined, truth = positive_maps(teacher, args.dataset, args.split, args.limit,
+                                   par_colour_scale=args.par_colour_scale, par_resolution=args.par_resolution,
+                                   body_background=args.body_background)
     single = [band_report(refined, truth, t, t) for t in THRESHOLDS]
     bands = [band_report(refined, truth, low, high) for low, high in args.band]
     print(f"{args.teacher} on {args.split}: {len(truth)} positive frames, {int(truth.sum())} true liquid pixels")
@@ -123,6 +138,7 @@ def main(argv: list[str] | None = None) -> dict:
               f"{r['liquid_as_background']:7.1f} | {r['precision']:9.1f} {r['liquid_iou']:6.1f}")
     results = {"teacher": str(args.teacher), "dataset": str(args.dataset), "split": args.split,
                "par_colour_scale": args.par_colour_scale, "par_resolution": args.par_resolution,
+               "body_background": args.body_background,
                "positives": len(truth), "thresholds": single, "bands": bands}
     if args.json:
         write_text_atomic(args.json, json.dumps(results, indent=2))

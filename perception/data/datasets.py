@@ -46,6 +46,7 @@ from perception.data.format import (
     read_manifest,
     read_mask,
 )
+from perception.geometry.body import source_body_mask
 from perception.geometry.roi import Box, RoiSpec, crop_roi, liquid_roi
 
 MEAN = (0.485, 0.456, 0.406)
@@ -180,6 +181,21 @@ def record_roi(record: dict, spec: RoiSpec, image_shape: tuple[int, int]) -> Box
         raise DatasetError(f"record {record.get('file')!r} has no usable camera/pose_estimates for the ROI: {e}") from e
 
 
+def record_source_body(record: dict, box: Box, size: int, radial_scale: float) -> torch.Tensor:
+    """(size, size) bool: a manifest record's estimated source body (:func:`perception.geometry.body.source_body_mask`,
+    its radius times ``radial_scale``) in the crop of ``box`` — pose metadata, as the ROI is, never a label."""
+    try:
+        cam = record["camera"]
+        full = source_body_mask(cam["K"], cam["T_world_cam"], record["pose_estimates"]["source"],
+                                (int(cam["height"]), int(cam["width"])), radial_scale)
+    except (KeyError, TypeError, ValueError) as e:
+        raise DatasetError(f"record {record.get('file')!r} has no usable camera/source estimate for the source "
+                           f"body: {e}") from e
+    x0, y0, s = box.as_tuple()
+    crop = cv2.resize(full[y0 : y0 + s, x0 : x0 + s].astype(np.uint8), (size, size), interpolation=cv2.INTER_NEAREST)
+    return torch.from_numpy(crop.astype(bool))
+
+
 def has_split(root: str | Path, split: str) -> bool:
     """Whether the dataset at ``root`` holds ``split`` (a known split name with a manifest): an optional split
     (``validation``) is used where a dataset has it."""
@@ -217,7 +233,8 @@ class LiquidClassificationDataset(Dataset):
     Items: ``{"image": (3, H, W) float32, "label": () float32, "index": int}``,
     plus ``"prev"`` (the previous control step's frame, same augmentation) when
     ``return_prev``, for methods that use motion; ``"box"`` (the ROI) for ROI crops;
-    and, when augmenting, what was drawn: ``"flip"``, and ``"crop"`` (rescaled h, w,
+    ``"source_body"`` ((H, W) bool: the estimated source body in the crop, its radius times ``source_body``) when
+    ``source_body`` > 0 — pose metadata the robot has, not a label; and, when augmenting, what was drawn: ``"flip"``, and ``"crop"`` (rescaled h, w,
     y0, x0) for whole frames. Index it with an int or a :class:`DrawRequest`.
     """
 
@@ -234,11 +251,15 @@ class LiquidClassificationDataset(Dataset):
         roi_size: int = 128,
         hard_negatives: bool = False,
         onset_positives: bool = False,
+        source_body: float = 0.0,
     ) -> None:
         self.dir = _split_dir(root, split)
         self.records = _split_records(self.dir, hard_negatives, onset_positives)
         self.augment = Augment() if augment is True else (augment or None)
         self.return_prev = return_prev
+        if source_body and roi is None:
+            raise ValueError(f"source_body {source_body!r} is a mask of the ROI crop: it needs roi set")
+        self.source_body = source_body
         self.roi, self.roi_size = roi, roi_size
         self.generator = generator
         self.labels = np.array([r["label"] for r in self.records], dtype=np.int64)
@@ -279,6 +300,9 @@ class LiquidClassificationDataset(Dataset):
         item = {"image": normalise(images[0]), "label": torch.tensor(float(r["label"])), "index": i, **geometry}
         if box is not None:
             item["box"] = torch.tensor(box.as_tuple())
+        if self.source_body:
+            body = record_source_body(r, box, images[0].shape[0], self.source_body)
+            item["source_body"] = body.flip(-1) if bool(geometry.get("flip", False)) else body
         if self.return_prev:
             item["prev"] = normalise(images[1])
         return item

@@ -8,7 +8,9 @@ on the very augmented images the student sees:
 2. PAR refinement (:func:`perception.cam.refinement.refine_cam`), which snaps the map to colour edges: at
    ``par_resolution`` with colour scale ``par_colour_scale`` (AFA's 0.5 and 0.3 by default; the CNN recipe's 0.15
    stops the diffusion at a stream's edge, where 0.3 spreads a thin stream into the background around it);
-3. pseudo labels with an ignore band (:func:`perception.cam.refinement.pseudo_labels`, ``pseudo_low``/``pseudo_high``);
+3. pseudo labels with an ignore band (:func:`perception.cam.refinement.pseudo_labels`, ``pseudo_low``/``pseudo_high``),
+   and, with ``body_background`` > 0, background inside the source's estimated body (the liquid a source holds is
+   no stream; :mod:`perception.geometry.body`, pose metadata the robot has);
 4. the student, a :class:`~perception.models.decoder.DenseLiquidNet` on the same backbone (``decoder_stride`` 2 adds an
    image skip for thin streams), trained with BCE + soft Dice on the confident pixels and BCE on the labels (its
    classifier gates the map at inference, as the other dense methods' do).
@@ -68,23 +70,35 @@ class SelfTraining(DenseMethod):
         return self
 
     @torch.no_grad()
-    def targets(self, images: Tensor, labels: Tensor) -> Tensor:
-        """(B, H, W) pseudo labels: 1 liquid, 0 background, IGNORE in the band, of each image from its own CAM."""
+    def targets(self, images: Tensor, labels: Tensor, source_body: Tensor | None = None) -> Tensor:
+        """(B, H, W) pseudo labels: 1 liquid, 0 background, IGNORE in the band, of each image from its own CAM;
+        background inside ``source_body`` ((B, H, W) bool, the estimated source body) when given."""
         if self.teacher is None:
             raise RuntimeError(f"method {self.cfg.method!r} has no teacher yet: call prepare(model) first "
                                "(the training loop does)")
         cam = self.teacher.cam(images, labels)
         refined = refine_cam(self.par, images, cam, labels.reshape(-1) > 0.5, self.cfg.par_resolution)
-        return pseudo_labels(refined, labels, self.cfg.pseudo_low, self.cfg.pseudo_high)
+        target = pseudo_labels(refined, labels, self.cfg.pseudo_low, self.cfg.pseudo_high)
+        return target if source_body is None else target.masked_fill(source_body.to(target.device), 0)
+
+    def _source_body(self, batch: dict) -> Tensor | None:
+        """The batch's source-body masks when the config asks for them (the dataset draws them with the crop)."""
+        if not self.cfg.body_background:
+            return None
+        if "source_body" not in batch:
+            raise ValueError(f"config body_background {self.cfg.body_background!r} needs the batch's 'source_body' "
+                             "masks: build the train set with LiquidClassificationDataset(source_body=...)")
+        return batch["source_body"]
 
     def batch_targets(self, batch: dict) -> dict[str, Tensor]:
         """The pseudo labels, made while the student trains on the previous batch (the teacher and PAR are
         deterministic and frozen)."""
-        return {"pseudo_target": self.targets(batch["image"], batch["label"])}
+        return {"pseudo_target": self.targets(batch["image"], batch["label"], self._source_body(batch))}
 
     def losses(self, model: nn.Module, batch: dict, step: int) -> tuple[Tensor, Tensor, dict[str, Tensor]]:
         images, labels = batch["image"], batch["label"]
-        target = batch["pseudo_target"] if "pseudo_target" in batch else self.targets(images, labels)
+        target = (batch["pseudo_target"] if "pseudo_target" in batch
+                  else self.targets(images, labels, self._source_body(batch)))
         out = model.forward_dense(images, with_affinity=False)
         l_cls = classification_loss(out.logits, labels)
         seg = F.interpolate(out.seg[:, None], size=images.shape[-2:], mode="bilinear", align_corners=False)[:, 0]

@@ -48,7 +48,7 @@ GROUPS: dict[str, tuple[str, ...]] = {
     "augmentation": ("paired_batches", "shared_pair_augment", "colour_augment", "hard_negatives",
                      "onset_positives"),
     "stage2": ("teacher_checkpoint", "pseudo_low", "pseudo_high", "par_colour_scale", "par_resolution",
-               "student_init"),
+               "student_init", "body_background"),
     "selection": ("select",),
     "experimental": ("scale_equivariance", "equivariance_scale", "erase_weight", "erase_start", "ema_decay"),
 }
@@ -113,6 +113,9 @@ class TrainConfig:
     par_colour_scale: float = 0.3
     par_resolution: float = 0.5
     student_init: str = "teacher"  # "teacher": the student's encoder and classifier start as the teacher's
+    # > 0: a positive's pseudo labels are background inside the source's estimated body, its radius times this (the
+    # liquid a source holds is no stream; perception/geometry/body.py); 0: off. Needs roi.
+    body_background: float = 0.0
     decoder_stride: int = 4  # dense head's output stride: 4 (SegFormer head) or 2 (plus an image skip, thin streams)
     # the weights evaluated and saved: an exponential moving average of the trained ones when > 0 (0: off)
     ema_decay: float = 0.0
@@ -181,6 +184,13 @@ class TrainConfig:
         if not 0.0 <= self.pseudo_low <= self.pseudo_high <= 1.0:
             raise ValueError(f"config needs 0 <= pseudo_low <= pseudo_high <= 1, got pseudo_low "
                              f"{self.pseudo_low!r} and pseudo_high {self.pseudo_high!r}")
+        if not (isinstance(self.body_background, (int, float)) and not isinstance(self.body_background, bool)
+                and np.isfinite(self.body_background) and self.body_background >= 0):
+            raise ValueError(f"config body_background must be a finite number >= 0 (0: off), got "
+                             f"{self.body_background!r}")
+        if self.body_background and not self.roi:
+            raise ValueError(f"config body_background {self.body_background!r} labels the source body in the ROI "
+                             "crop: set roi true")
         choices = {"student_init": ("teacher", "scratch"), "decoder_stride": (2, 4), "select": SELECT_CHOICES}
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:

@@ -291,7 +291,8 @@ def _train(cfg: TrainConfig, data: str | Path, out: Path, progress: bool, stop_a
     else:
         train_set = LiquidClassificationDataset(data, "train", augment=augment, generator=train_gen,
                                                 roi=roi, roi_size=cfg.image_size, hard_negatives=cfg.hard_negatives,
-                                                onset_positives=cfg.onset_positives)
+                                                onset_positives=cfg.onset_positives,
+                                                source_body=cfg.body_background)
     split = evaluation_split(data, cfg.select)
     val_full = LiquidSegmentationDataset(data, split, roi=cfg.roi_spec, roi_size=cfg.image_size)
     pick = np.random.default_rng(cfg.seed).choice(len(val_full), min(cfg.eval_images, len(val_full)), replace=False)

@@ -237,3 +237,35 @@ def test_stage_2_on_the_batch_drawing_thread_is_the_one_thread_run_bit_for_bit(s
     serial = train(cfg, small_dataset, tmp_path / "serial", progress=False)
     assert rerun_log(threaded.parent) == rerun_log(serial.parent)
     assert threaded.read_bytes() == serial.read_bytes()
+
+
+def test_body_background_labels_the_source_body_background_and_nothing_else(small_dataset, teachers, tmp_path):
+    """With body_background the pseudo labels inside the estimated source body are background, the rest unchanged;
+    a run trains with it end to end, and a batch without the masks is a clear error."""
+    from perception.data.datasets import LiquidClassificationDataset
+    from perception.geometry.roi import RoiSpec
+
+    cfg = _student(teachers["cam_cnn"], method="cam_st", pseudo_low=0.0, pseudo_high=0.0, body_background=1.1, **CNN)
+    method = make_method(cfg)
+    method.prepare(method.build_model())
+    ds = LiquidClassificationDataset(small_dataset, "train", augment=False, roi=RoiSpec(), roi_size=48,
+                                     source_body=1.1)
+    pos = [i for i, r in enumerate(ds.records) if r["label"] == 1][:2]
+    batch = {k: torch.stack([ds[i][k] for i in pos]) for k in ("image", "label", "source_body")}
+    body = batch["source_body"]
+    assert body.any()
+    plain = method.targets(batch["image"], batch["label"])
+    assert (plain == 1).all()  # high 0: every pixel of a positive is liquid without the body
+    target = method.batch_targets(batch)["pseudo_target"]
+    assert (target[body] == 0).all() and torch.equal(target[~body], plain[~body])
+    with pytest.raises(ValueError, match="source_body"):
+        method.batch_targets({k: batch[k] for k in ("image", "label")})
+    ckpt = train(cfg, small_dataset, tmp_path / "body", progress=False)
+    assert [r["step"] for r in _log(ckpt.parent)] == [0, 1, 2]
+
+
+def test_bad_body_background_is_named():
+    with pytest.raises(ValueError, match="body_background"):
+        TrainConfig(method="cam_st", body_background=-1.0, roi=True)
+    with pytest.raises(ValueError, match="set roi true"):
+        TrainConfig(method="cam_st", body_background=1.1, roi=False)
