@@ -3,6 +3,7 @@
     python -m benchmarks.recipe_seeds --recipe pourit --seeds 0 1 2 3 4 --json results/recipe_seeds.json
     python -m benchmarks.recipe_seeds --seeds 0 1 --data-for test_seen=data/pourit_test \\
         --data-for test_unseen=data/pourit_test --data-for novel_probe=data/probe_novel
+    python -m benchmarks.recipe_seeds --runs runs/variant --seeds 0 1 --columns validation   # while choosing
 
 A shipped checkpoint is one seed of its recipe, not the recipe's result: a researcher who runs ``pourit reproduce
 pourit --seed S`` gets one draw. This scores the models ``pourit reproduce RECIPE --seed S`` made
@@ -35,10 +36,13 @@ DEFAULT_DATA = {"test_seen": Path("data/pourit_sim"), "test_unseen": Path("data/
 
 
 def score_model(checkpoint: Path, data: dict[str, Path], limit: int | None = None) -> dict:
-    """``{column: {"mIoU", "liquid_iou"}}`` of one checkpoint (liquid IoU at σ = 0.5)."""
+    """``{column: {"mIoU", "liquid_iou"}}`` of one checkpoint (liquid IoU at σ = 0.5), for the columns ``data``
+    names a dataset for."""
     seg = LearnedSegmenter(checkpoint)
     out = {}
     for column, split in COLUMNS:
+        if column not in data:
+            continue
         meter, _, _ = evaluate_split(seg, data[column], split, limit)
         rep = meter.report()
         out[column] = {"mIoU": rep["mIoU"], "liquid_iou": rep["sigma_0.5"]["liquid_iou"]}
@@ -75,7 +79,7 @@ def training_record(root: Path) -> dict:
 def summary(rows: list[dict]) -> dict:
     """Mean and sample standard deviation over the seeds, per column and metric."""
     out = {}
-    for column, _ in COLUMNS:
+    for column in rows[0]["scores"]:
         out[column] = {}
         for metric in ("mIoU", "liquid_iou"):
             values = [r["scores"][column][metric] for r in rows]
@@ -106,6 +110,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--data-for", action="append", default=[], metavar="COLUMN=ROOT",
                         help="the dataset root of one column (test_seen, test_unseen, validation, novel_probe: "
                              "the test_unseen split of ROOT; default data/probe_novel)")
+    parser.add_argument("--columns", nargs="+", choices=[c for c, _ in COLUMNS], default=[c for c, _ in COLUMNS],
+                        help="the columns to score (default: all; validation alone while a recipe is being chosen: "
+                             "the test splits are scored once, after)")
     parser.add_argument("--limit", type=int, default=None, help="images per column (default: all)")
     parser.add_argument("--json", type=Path, default=None, help="write the results as JSON here")
     args = parser.parse_args(argv)
@@ -114,6 +121,7 @@ def main(argv: list[str] | None = None) -> dict:
                           if args.dataset is not None else []) + args.data_for)
     except ValueError as exc:
         parser.error(str(exc))
+    data = {c: root for c, root in data.items() if c in args.columns}
     if len(set(args.seeds)) != len(args.seeds):
         parser.error(f"--seeds lists a seed twice: {args.seeds}")
     roots = {s: args.runs / f"{args.recipe}_s{s}" for s in args.seeds}

@@ -69,3 +69,16 @@ def test_a_missing_seed_or_a_bad_column_is_one_error_naming_it(tmp_path, capsys)
     with pytest.raises(SystemExit):
         recipe_seeds.main(["--seeds", "0", "0", "--runs", str(tmp_path)])
     assert "twice" in capsys.readouterr().err
+
+
+def test_columns_scores_only_the_columns_asked_for(small_dataset, tmp_path):
+    """--columns validation: what a recipe is chosen on, with no test split read (the table follows the JSON)."""
+    runs = tmp_path / "runs"
+    _seed_folder(runs, 0)
+    res = recipe_seeds.main(["--seeds", "0", "--runs", str(runs), "--dataset", str(small_dataset),
+                             "--columns", "validation", "--limit", "4"])
+    assert list(res["data"]) == ["validation"] and set(res["seeds"][0]["scores"]) == {"validation"}
+    assert set(res["shipped"]["scores"]) == {"validation"} and set(res["summary"]) == {"validation", "training_s"}
+    assert "test_seen" not in recipe_seeds_table(res)
+    with pytest.raises(SystemExit):
+        recipe_seeds.main(["--seeds", "0", "--runs", str(runs), "--columns", "train"])
