@@ -51,11 +51,10 @@ def load_cam_model(path: Path, what: str = "--teacher") -> Teacher:
 @torch.no_grad()
 def positive_maps(teacher: Teacher, dataset: str | Path, split: str, limit: int | None = None,
                   batch: int = 16, refine: bool = True, par_colour_scale: float = 0.3,
-                  par_resolution: float = 0.5, body_background: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
+                  par_resolution: float = 0.5) -> tuple[torch.Tensor, torch.Tensor]:
     """The teacher's maps (N, S, S) of the split's positives, refined by PAR as a student with that
     ``par_colour_scale`` and ``par_resolution`` would (``refine=False``: the CAM as it is), and their true liquid
-    masks (N, S, S) bool. ``body_background`` > 0: each map is 0 inside the source's estimated body, as a student
-    with that config labels it."""
+    masks (N, S, S) bool."""
     cfg = teacher.method.cfg
     ds = LiquidSegmentationDataset(dataset, split, roi=cfg.roi_spec, roi_size=cfg.image_size)
     positives = [i for i, r in enumerate(ds.records) if r.get("label") == 1][:limit]
@@ -68,14 +67,33 @@ def positive_maps(teacher: Teacher, dataset: str | Path, split: str, limit: int 
         images = torch.stack([it["image"] for it in items])
         labels = torch.ones(len(items), 1)
         cam = teacher.cam(images, labels)
-        refined = refine_cam(par, images, cam, labels.reshape(-1) > 0.5, par_resolution) if refine else cam
-        if body_background:
-            bodies = [record_source_body(ds.records[i], record_roi(ds.records[i], cfg.roi_spec, it["mask"].shape),
-                                         cfg.image_size, body_background) for i, it in zip(positives[start:], items)]
-            refined = refined.masked_fill(torch.stack(bodies), 0.0)
-        maps.append(refined)
+        maps.append(refine_cam(par, images, cam, labels.reshape(-1) > 0.5, par_resolution) if refine else cam)
         masks.append(torch.stack([it[key] for it in items]) == 1)
     return torch.cat(maps), torch.cat(masks)
+
+
+def positive_bodies(teacher: Teacher, dataset: str | Path, split: str, radial_scale: float,
+                    limit: int | None = None) -> torch.Tensor:
+    """(N, S, S) bool: the estimated source body of each of the split's positives (as :func:`positive_maps` orders
+    them) in its ROI crop, its radius times ``radial_scale`` — what a student with ``body_background`` labels
+    background."""
+    cfg = teacher.method.cfg
+    if not cfg.roi:
+        raise ValueError("the source body is a mask of the ROI crop: the teacher reads whole frames")
+    ds = LiquidSegmentationDataset(dataset, split, roi=cfg.roi_spec, roi_size=cfg.image_size)
+    positives = [i for i, r in enumerate(ds.records) if r.get("label") == 1][:limit]
+    shape = ds[positives[0]]["mask"].shape if positives else (0, 0)
+    return torch.stack([record_source_body(ds.records[i], record_roi(ds.records[i], cfg.roi_spec, shape),
+                                           cfg.image_size, radial_scale) for i in positives])
+
+
+def false_liquid_report(refined: torch.Tensor, truth: torch.Tensor, bodies: torch.Tensor,
+                        threshold: float = 0.5) -> dict[str, float]:
+    """The map's false liquid at ``threshold``: pixels a frame, and the share of them inside the source body."""
+    false = (refined >= threshold) & ~truth
+    return {"threshold": threshold, "false_liquid_per_frame": int(false.sum()) / max(len(false), 1),
+            "inside_body": 100 * int((false & bodies).sum()) / max(int(false.sum()), 1),
+            "true_liquid_inside_body": 100 * int((truth & bodies).sum()) / max(int(truth.sum()), 1)}
 
 
 def band_report(refined: torch.Tensor, truth: torch.Tensor, low: float, high: float) -> dict[str, float]:
@@ -127,8 +145,15 @@ def main(argv: list[str] | None = None) -> dict:
     if args.body_background and not teacher.method.cfg.roi:
         parser.error(f"--body-background labels the source body in the ROI crop; {args.teacher} reads whole frames")
     refined, truth = positive_maps(teacher, args.dataset, args.split, args.limit,
-                                   par_colour_scale=args.par_colour_scale, par_resolution=args.par_resolution,
-                                   body_background=args.body_background)
+                                   par_colour_scale=args.par_colour_scale, par_resolution=args.par_resolution)
+    body = None
+    if args.body_background:
+        bodies = positive_bodies(teacher, args.dataset, args.split, args.body_background, args.limit)
+        body = false_liquid_report(refined, truth, bodies)
+        print(f"without --body-background: {body['false_liquid_per_frame']:.1f} false liquid pixels a frame at 0.5, "
+              f"{body['inside_body']:.1f} % of them inside the source body ({body['true_liquid_inside_body']:.1f} % "
+              "of the true liquid is inside it); the bands below label the body background")
+        refined = refined.masked_fill(bodies, 0.0)
     single = [band_report(refined, truth, t, t) for t in THRESHOLDS]
     bands = [band_report(refined, truth, low, high) for low, high in args.band]
     print(f"{args.teacher} on {args.split}: {len(truth)} positive frames, {int(truth.sum())} true liquid pixels")
@@ -138,7 +163,7 @@ def main(argv: list[str] | None = None) -> dict:
               f"{r['liquid_as_background']:7.1f} | {r['precision']:9.1f} {r['liquid_iou']:6.1f}")
     results = {"teacher": str(args.teacher), "dataset": str(args.dataset), "split": args.split,
                "par_colour_scale": args.par_colour_scale, "par_resolution": args.par_resolution,
-               "body_background": args.body_background,
+               "body_background": args.body_background, "false_liquid_without_body_background": body,
                "positives": len(truth), "thresholds": single, "bands": bands}
     if args.json:
         write_text_atomic(args.json, json.dumps(results, indent=2))

@@ -46,23 +46,21 @@ def test_the_script_refines_as_the_student_config_would(small_dataset):
 
 
 def test_the_source_body_is_background_as_the_student_config_would_label_it(small_dataset):
-    """--body-background zeroes the map inside each positive's estimated source body (body_background) and leaves
-    every other pixel as it was; on these frames the plain map is not zero there, so the option changes it."""
-    from benchmarks.pseudo_labels import load_cam_model, positive_maps
-    from perception.data.datasets import LiquidSegmentationDataset, record_roi, record_source_body
+    """--body-background: the bands are of the map with each positive's estimated source body set to 0 (as a student
+    with body_background labels it), and the plain map's false liquid is counted inside and outside the body."""
+    from benchmarks.pseudo_labels import false_liquid_report, load_cam_model, positive_bodies, positive_maps
 
     teacher = load_cam_model(shipped_checkpoint("cam"))
     plain, truth = positive_maps(teacher, small_dataset, "validation")
-    with_body, _ = positive_maps(teacher, small_dataset, "validation", body_background=1.1)
-    cfg = teacher.method.cfg
-    ds = LiquidSegmentationDataset(small_dataset, "validation", roi=cfg.roi_spec, roi_size=cfg.image_size)
-    pos = [i for i, r in enumerate(ds.records) if r.get("label") == 1]
-    bodies = torch.stack([record_source_body(ds.records[i], record_roi(ds.records[i], cfg.roi_spec, (256, 256)),
-                                             cfg.image_size, 1.1) for i in pos])
-    assert bodies.any() and (plain[bodies] > 0).any()
-    assert (with_body[bodies] == 0).all() and torch.equal(with_body[~bodies], plain[~bodies])
+    bodies = positive_bodies(teacher, small_dataset, "validation", 1.1)
+    assert bodies.shape == plain.shape and bodies.any() and (plain[bodies] > 0).any()
+    report = false_liquid_report(plain, truth, bodies, threshold=0.0)  # every non-liquid pixel is false at 0
+    assert report["false_liquid_per_frame"] == int((~truth).sum()) / len(truth)
+    assert report["inside_body"] == pytest.approx(100 * int((bodies & ~truth).sum()) / int((~truth).sum()))
     res = main(["--teacher", str(shipped_checkpoint("cam")), "--dataset", str(small_dataset), "--band", "0.1", "0.3",
                 "--body-background", "1.1"])
-    assert res["body_background"] == 1.1
+    assert res["body_background"] == 1.1 and res["false_liquid_without_body_background"]["threshold"] == 0.5
+    masked = plain.masked_fill(bodies, 0.0)  # the bands are of the map with the body background
+    assert res["bands"][0] == band_report(masked, truth, 0.1, 0.3)
     with pytest.raises(SystemExit):
         main(["--teacher", str(shipped_checkpoint("cam")), "--dataset", str(small_dataset), "--body-background", "-1"])
