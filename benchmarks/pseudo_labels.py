@@ -81,10 +81,13 @@ def positive_bodies(teacher: Teacher, dataset: str | Path, split: str, radial_sc
     if not cfg.roi:
         raise ValueError("the source body is a mask of the ROI crop: the teacher reads whole frames")
     ds = LiquidSegmentationDataset(dataset, split, roi=cfg.roi_spec, roi_size=cfg.image_size)
-    positives = [i for i, r in enumerate(ds.records) if r.get("label") == 1][:limit]
-    shape = ds[positives[0]]["mask"].shape if positives else (0, 0)
-    return torch.stack([record_source_body(ds.records[i], record_roi(ds.records[i], cfg.roi_spec, shape),
-                                           cfg.image_size, radial_scale) for i in positives])
+    bodies = []
+    for r in (r for r in ds.records if r.get("label") == 1):
+        if limit is not None and len(bodies) == limit:
+            break
+        shape = (int(r["camera"]["height"]), int(r["camera"]["width"]))  # the frame's, without reading it
+        bodies.append(record_source_body(r, record_roi(r, cfg.roi_spec, shape), cfg.image_size, radial_scale))
+    return torch.stack(bodies)
 
 
 def false_liquid_report(refined: torch.Tensor, truth: torch.Tensor, bodies: torch.Tensor,

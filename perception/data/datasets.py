@@ -234,8 +234,8 @@ class LiquidClassificationDataset(Dataset):
     plus ``"prev"`` (the previous control step's frame, same augmentation) when
     ``return_prev``, for methods that use motion; ``"box"`` (the ROI) for ROI crops;
     ``"source_body"`` ((H, W) bool: the estimated source body in the crop, its radius times ``source_body``) when
-    ``source_body`` > 0 — pose metadata the robot has, not a label; and, when augmenting, what was drawn: ``"flip"``, and ``"crop"`` (rescaled h, w,
-    y0, x0) for whole frames. Index it with an int or a :class:`DrawRequest`.
+    ``source_body`` > 0 — pose metadata the robot has, not a label; and, when augmenting, what was drawn:
+    ``"flip"``, and ``"crop"`` (rescaled h, w, y0, x0) for whole frames. Index it with an int or a :class:`DrawRequest`.
     """
 
     _ALLOWED = ("images", "prev")

@@ -19,14 +19,11 @@ from typing import Any
 import cv2
 import numpy as np
 
+from perception.geometry.roi import estimate_field
+
 __all__ = ["source_body_mask"]
 
 _AXIAL_SAMPLES, _RING_SAMPLES = 12, 24  # points along the axis and around each ring: the hull's vertices
-
-
-def _field(estimate: Any, name: str) -> np.ndarray:
-    value = estimate[name] if isinstance(estimate, dict) else getattr(estimate, name)
-    return np.asarray(value, dtype=float)
 
 
 def source_body_mask(K: np.ndarray, T_world_cam: np.ndarray, source: Any, image_shape: tuple[int, int],
@@ -39,8 +36,8 @@ def source_body_mask(K: np.ndarray, T_world_cam: np.ndarray, source: Any, image_
     """
     if not (np.isfinite(radial_scale) and radial_scale > 0):
         raise ValueError(f"radial_scale must be a finite number > 0, got {radial_scale!r}")
-    centre, rotation = _field(source, "position"), _field(source, "rotation")
-    height, diameter = _field(source, "size")
+    centre, rotation = estimate_field(source, "position"), estimate_field(source, "rotation")
+    height, diameter = estimate_field(source, "size")
     if not (np.all(np.isfinite(centre)) and np.all(np.isfinite(rotation)) and height > 0 and diameter > 0):
         raise ValueError(f"the source estimate must be finite with a positive size, got position {centre}, "
                          f"size {[float(height), float(diameter)]}")

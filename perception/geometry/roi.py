@@ -62,15 +62,16 @@ class Box:
         return self.x0, self.y0, self.side
 
 
-def _field(estimate: Any, name: str) -> np.ndarray:
+def estimate_field(estimate: Any, name: str) -> np.ndarray:
+    """One field of a pose estimate (an object, or a manifest's dict) as a float array."""
     value = estimate[name] if isinstance(estimate, dict) else getattr(estimate, name)
     return np.asarray(value, dtype=float)
 
 
 def _mouth(estimate: Any) -> tuple[np.ndarray, float]:
     """Centre of the estimated mouth (top of the box along the symmetry axis) and its radius."""
-    height, diameter = _field(estimate, "size")
-    return mouth_center(_field(estimate, "position"), _field(estimate, "rotation"), height), diameter / 2
+    height, diameter = estimate_field(estimate, "size")
+    return mouth_center(estimate_field(estimate, "position"), estimate_field(estimate, "rotation"), height), diameter / 2
 
 
 def liquid_roi(
