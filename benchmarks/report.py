@@ -70,9 +70,14 @@ def segmentation_table(results: dict) -> str:
 
 
 def _segmentation_block(data: dict) -> str:
+    roots = data.get("data") or {split: data["dataset"] for split in data["splits"]}
+    if len(set(roots.values())) == 1:
+        where = f"dataset `{next(iter(roots.values()))}`"
+    else:
+        where = "datasets: " + ", ".join(f"{split} `{root}`" for split, root in roots.items())
     return (segmentation_table(data) + "\n\nmIoU (%): the mean over σ ∈ {0.5, 0.7} of the mean of background and "
-            f"liquid IoU, one confusion matrix per split; dataset `{data['dataset']}`, {data['threads']} torch "
-            "threads. " + _provenance(data))
+            f"liquid IoU, one confusion matrix per split; {where}, {data['threads']} torch threads. "
+            + _provenance(data))
 
 
 # ----------------------------------------------------------------------------------------------- recipe seeds

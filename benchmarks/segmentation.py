@@ -94,6 +94,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, epilog=_methods_epilog(),
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--dataset", type=Path, default=Path("data/pourit_sim"), help="dataset root")
+    parser.add_argument("--data-for", action="append", default=[], metavar="SPLIT=ROOT",
+                        help="read one split from another dataset root (repeatable; for example test splits "
+                             "collected again: --data-for test_seen=data/pourit_test)")
     parser.add_argument("--methods", nargs="+", default=list(DEFAULT_METHODS),
                         help=f"methods (rows): {', '.join(SEGMENTERS)}, or a NAME given by --checkpoint "
                              f"(default: {' '.join(DEFAULT_METHODS)}; all listed below)")
@@ -115,6 +118,13 @@ def main(argv: list[str] | None = None) -> dict:
         parser.error(f"--checkpoint wants NAME=PATH, got {bad[0]!r}")
     checkpoints = dict(c.split("=", 1) for c in args.checkpoint)
     splits = [s for s in SCORED_SPLITS if s in args.splits]
+    roots = {split: args.dataset for split in splits}
+    for item in args.data_for:
+        split, sep, root = item.partition("=")
+        if not sep or split not in roots or not root:
+            parser.error(f"--data-for wants SPLIT=ROOT with SPLIT one of the scored splits ({', '.join(splits)}), "
+                         f"got {item!r}")
+        roots[split] = Path(root)
     for m in args.methods:  # before any model is built or any image read
         if m not in checkpoints:
             try:
@@ -124,14 +134,15 @@ def main(argv: list[str] | None = None) -> dict:
     if args.json:
         check_writable(args.json, "--json")
     torch.set_num_threads(args.threads)
-    results: dict = {"dataset": str(args.dataset), "machine": machine_description(), "threads": args.threads,
+    results: dict = {"dataset": str(args.dataset), "data": {split: str(root) for split, root in roots.items()},
+                     "machine": machine_description(), "threads": args.threads,
                      "command": command_line("benchmarks.segmentation", argv),
                      "splits": splits, "rows": {}}
     for name in args.methods:
         seg = make_segmenter(name, checkpoints)
         row, all_times, all_wet = {}, [], []
         for split in splits:
-            meter, times, wet = evaluate_split(seg, args.dataset, split, args.limit)
+            meter, times, wet = evaluate_split(seg, roots[split], split, args.limit)
             row[split] = meter.report()
             all_times += times[1:]  # the first call includes one-off start-up
             all_wet += wet[1:]
@@ -141,7 +152,8 @@ def main(argv: list[str] | None = None) -> dict:
         row["perception_ms_liquid"] = 1000 * float(np.median(wet_times)) if wet_times else None
         row["frames_timed"], row["liquid_frames_timed"] = len(all_times), len(wet_times)
         results["rows"][name] = row
-    lines = [f"Liquid segmentation mIoU (%) on {args.dataset} — {machine_description()}, {args.threads} threads",
+    shown = ", ".join(sorted({str(r) for r in roots.values()}))
+    lines = [f"Liquid segmentation mIoU (%) on {shown} — {machine_description()}, {args.threads} threads",
              "", segmentation_table(results)]
     md = "\n".join(lines)
     print(md)

@@ -167,3 +167,28 @@ def test_segmentation_scores_one_split_and_lists_the_methods(small_dataset, caps
     with pytest.raises(SystemExit):
         segmentation.main(["--methods", "magic"])
     assert "magic" in capsys.readouterr().err
+
+
+def test_segmentation_reads_a_split_from_another_root(small_dataset, tmp_path, capsys):
+    """--data-for SPLIT=ROOT scores that split from ROOT (test splits collected again): the same cell as scoring
+    ROOT directly, the other splits from --dataset, every root named in the JSON and its rendered table."""
+    from benchmarks.report import _segmentation_block
+
+    empty = tmp_path / "no_such_dataset"
+    res = segmentation.main(["--dataset", str(empty), "--data-for", f"test_unseen={small_dataset}",
+                             "--split", "test_unseen", "--methods", "flow", "--limit", "3"])
+    direct = segmentation.main(["--dataset", str(small_dataset), "--split", "test_unseen", "--methods", "flow",
+                                "--limit", "3"])
+    assert res["rows"]["flow"]["test_unseen"] == direct["rows"]["flow"]["test_unseen"]
+    assert res["data"] == {"test_unseen": str(small_dataset)}
+    both = segmentation.main(["--dataset", str(small_dataset), "--data-for", f"test_seen={small_dataset}",
+                              "--split", "test_seen", "test_unseen", "--methods", "flow", "--limit", "2"])
+    assert f"dataset `{small_dataset}`" in _segmentation_block(both)
+    mixed = dict(both, data={"test_seen": "data/a", "test_unseen": "data/b"})
+    assert "datasets: test_seen `data/a`, test_unseen `data/b`" in _segmentation_block(mixed)
+    capsys.readouterr()
+    for bad in ("validation=data/x", "test_unseen", "test_unseen="):
+        with pytest.raises(SystemExit):
+            segmentation.main(["--split", "test_unseen", "--methods", "flow", "--data-for", bad])
+        err = capsys.readouterr().err
+        assert "--data-for" in err and repr(bad) in err

@@ -93,9 +93,11 @@ OLD_CONFIGS = {  # perception/configs/*.json before the recipes (git show b1ee5a
 
 
 # stage configs whose settings moved or changed since the flat files: the old pourit_cnn is cam's stage 1 now
-# (cam_cnn.json, method cam); pourit's stage 1 pools the top 25 % of locations (docs/experiments.md)
+# (cam_cnn.json, method cam); pourit's stage 1 pools the top 25 % of locations and its stage 2 labels the source's
+# estimated body background (docs/experiments.md); cam's stage 2 does not
 MOVED = {"pourit_cnn": ("cam_cnn", {"method": "cam"})}
-CHANGED = {"pourit_cnn": {"topk_fraction": 0.25}}
+CHANGED = {"pourit_cnn": {"topk_fraction": 0.25}, "pourit_st_cnn": {"body_background": 1.1},
+           "pourit_st_round4_cnn": {"body_background": 1.1}}
 
 
 def test_every_grouped_stage_config_is_the_flat_config_it_replaced():
