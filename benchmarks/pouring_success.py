@@ -198,6 +198,18 @@ def paired_table(paired: dict) -> str:
     return "\n".join(lines)
 
 
+def _machines(runs: list[dict]) -> str | None:
+    """The machine of merged runs: one name, or each machine with the rows it ran where they differ (a row re-run
+    later on another machine must not be credited to the first one's)."""
+    names = [r.get("machine") for r in runs]
+    if len(set(names)) == 1:
+        return names[0]
+    rows: dict = {}
+    for name, r in zip(names, runs):
+        rows.setdefault(name or "unknown machine", []).extend(r["table"])
+    return "; ".join(f"{name} ({', '.join(keys)})" for name, keys in rows.items())
+
+
 def merge(paths: list[Path], out: Path | None = None, episode_paths: list[Path] | None = None,
           episodes_out: Path | None = None) -> dict:
     """One table from several runs' JSON (e.g. one method per run); they must share episodes, seed, scene and
@@ -237,7 +249,7 @@ def merge(paths: list[Path], out: Path | None = None, episode_paths: list[Path] 
     if episode_paths:
         command += " --merge-episodes " + " ".join(str(p) for p in episode_paths)
     merged = {"episodes": episodes, "seed": seed, "scene": scene, "motions": motions, "perception_hz": perception_hz,
-              "elapsed_s": elapsed, "machine": runs[0].get("machine"), "workers": runs[0].get("workers"),
+              "elapsed_s": elapsed, "machine": _machines(runs), "workers": runs[0].get("workers"),
               "command": "; ".join([*(r["command"] for r in runs), command]), "table": table}
     if paired:
         merged["paired"] = paired

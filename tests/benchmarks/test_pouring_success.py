@@ -86,6 +86,21 @@ def test_runs_merge_into_one_table(tmp_path):
         pouring_success.merge([tmp_path / "two.json", tmp_path / "oracle.json"])
 
 
+def test_a_merge_of_runs_on_two_machines_names_each_with_its_rows(tmp_path):
+    """A row re-run later on another machine: the merged table names both machines and which rows each ran."""
+    cell = {"episodes": 1, "success_rate": 1.0, "ci_low": 0.2, "ci_high": 1.0, "mean_spilled": 0.0,
+            "mean_in_target": 0.6, "failures": {}}
+    runs = []
+    for name, rows in (("machine A", ["pose-only", "oracle"]), ("machine B", ["pourit"])):
+        run = {"episodes": 1, "seed": 0, "scene": "seen", "perception_hz": None, "machine": name, "workers": 1,
+               "command": f"run on {name}", "elapsed_s": 1.0, "table": {m: {"static": cell} for m in rows}}
+        runs.append(tmp_path / f"{name[-1]}.json")
+        runs[-1].write_text(json.dumps(run))
+    merged = pouring_success.merge(runs)
+    assert merged["machine"] == "machine A (pose-only, oracle); machine B (pourit)"
+    assert pouring_success.merge(runs[:1])["machine"] == "machine A"
+
+
 def test_paired_comparisons_pair_the_same_seed_and_motion():
     """Synthetic records: pourit wins seeds 0-2 of static where pose-only fails; oracle wins everything."""
     records = []
