@@ -2,6 +2,8 @@
 
     python -m benchmarks.segmentation --dataset data/pourit_sim --methods pourit cam-mitb0 --json results/seg.json
     python -m benchmarks.segmentation --dataset data/my_scene --split test_unseen --methods flow
+    python -m benchmarks.segmentation --dataset data/pourit_sim --data-for test_seen=data/pourit_test \
+        --data-for test_unseen=data/pourit_test   # a split read from another dataset (test splits collected again)
 
 Rows are methods, columns the ``test_seen`` and ``test_unseen`` splits; each cell
 is the mIoU of docs/evaluation.md (mean over σ ∈ {0.5, 0.7} of the mean of background and
