@@ -23,7 +23,7 @@ import statistics
 from pathlib import Path
 
 from benchmarks.machine import command_line, machine_description
-from benchmarks.segmentation import evaluate_split
+from benchmarks.segmentation import data_roots, evaluate_split
 from perception.io.output_files import check_writable, write_text_atomic
 from perception.segmenter import LearnedSegmenter
 from perception.training.recipes import RECORD_FILE
@@ -90,16 +90,6 @@ def summary(rows: list[dict]) -> dict:
     return out
 
 
-def _data_for(items: list[str]) -> dict[str, Path]:
-    data = dict(DEFAULT_DATA)
-    for item in items:
-        column, sep, root = item.partition("=")
-        if not sep or column not in data:
-            raise ValueError(f"--data-for wants COLUMN=ROOT with COLUMN one of {', '.join(data)}, got {item!r}")
-        data[column] = Path(root)
-    return data
-
-
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--recipe", default="pourit", help="the recipe whose seeds are scored (default: pourit)")
@@ -117,8 +107,8 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--json", type=Path, default=None, help="write the results as JSON here")
     args = parser.parse_args(argv)
     try:
-        data = _data_for(([f"{c}={args.dataset}" for c in ("test_seen", "test_unseen", "validation")]
-                          if args.dataset is not None else []) + args.data_for)
+        data = data_roots(([f"{c}={args.dataset}" for c in ("test_seen", "test_unseen", "validation")]
+                           if args.dataset is not None else []) + args.data_for, DEFAULT_DATA, key="COLUMN")
     except ValueError as exc:
         parser.error(str(exc))
     data = {c: root for c, root in data.items() if c in args.columns}

@@ -92,6 +92,18 @@ def _methods_epilog() -> str:
     return "\n".join(lines)
 
 
+def data_roots(items: list[str], roots: dict[str, Path], key: str = "SPLIT") -> dict[str, Path]:
+    """``roots`` (a dataset root per split or column) with each ``--data-for KEY=ROOT`` of ``items`` in place of its
+    key's root; a malformed item or an unknown key is a ValueError naming it."""
+    out = dict(roots)
+    for item in items:
+        name, sep, root = item.partition("=")
+        if not sep or name not in out or not root:
+            raise ValueError(f"--data-for wants {key}=ROOT with {key} one of {', '.join(out)}, got {item!r}")
+        out[name] = Path(root)
+    return out
+
+
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, epilog=_methods_epilog(),
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -120,13 +132,10 @@ def main(argv: list[str] | None = None) -> dict:
         parser.error(f"--checkpoint wants NAME=PATH, got {bad[0]!r}")
     checkpoints = dict(c.split("=", 1) for c in args.checkpoint)
     splits = [s for s in SCORED_SPLITS if s in args.splits]
-    roots = {split: args.dataset for split in splits}
-    for item in args.data_for:
-        split, sep, root = item.partition("=")
-        if not sep or split not in roots or not root:
-            parser.error(f"--data-for wants SPLIT=ROOT with SPLIT one of the scored splits ({', '.join(splits)}), "
-                         f"got {item!r}")
-        roots[split] = Path(root)
+    try:
+        roots = data_roots(args.data_for, {split: args.dataset for split in splits})
+    except ValueError as exc:
+        parser.error(f"{exc} (the scored splits)")
     for m in args.methods:  # before any model is built or any image read
         if m not in checkpoints:
             try:

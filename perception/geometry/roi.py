@@ -71,7 +71,8 @@ def estimate_field(estimate: Any, name: str) -> np.ndarray:
 def _mouth(estimate: Any) -> tuple[np.ndarray, float]:
     """Centre of the estimated mouth (top of the box along the symmetry axis) and its radius."""
     height, diameter = estimate_field(estimate, "size")
-    return mouth_center(estimate_field(estimate, "position"), estimate_field(estimate, "rotation"), height), diameter / 2
+    centre, rotation = estimate_field(estimate, "position"), estimate_field(estimate, "rotation")
+    return mouth_center(centre, rotation, height), diameter / 2
 
 
 def liquid_roi(
