@@ -287,6 +287,16 @@ for _scene in SCENE_TABLES:
     TABLES[_stem + "-failures"] = TableSpec(f"pouring_{_scene}.json", _pouring_failures_block)
     TABLES[_stem + "-paired"] = TableSpec(f"pouring_{_scene}.json", _pouring_paired_block)
 
+# the same rows measured again, code unchanged, on seeds no table had used: the JSON names its first seed
+RESEEDED_TABLES = (("seen", 700), ("unseen", 700), ("novel_probe", 700))
+for _scene, _seed in RESEEDED_TABLES:
+    _stem, _json = f"pouring-{_scene.replace('_', '-')}-{_seed}", f"pouring_{_scene}_{_seed}.json"
+    TABLES[_stem] = TableSpec(_json, _pouring_block)
+    TABLES[_stem + "-failures"] = TableSpec(_json, _pouring_failures_block)
+    TABLES[_stem + "-paired"] = TableSpec(_json, _pouring_paired_block)
+TABLES["loop-frames-800"] = TableSpec("loop_frames_800.json", _loop_frames_block)
+TABLES["loop-reliability-800"] = TableSpec("loop_frames_800.json", _loop_reliability_block)
+
 
 def _wrong_perception_block(data: dict) -> str:
     from benchmarks.wrong_perception import markdown
