@@ -279,21 +279,22 @@ TABLES: dict[str, TableSpec] = {
 }
 
 
+def _add_pouring_tables(stem: str, json_name: str) -> None:
+    """One pouring run's three tables (success, failures, paired), all rendered from its JSON."""
+    TABLES[stem] = TableSpec(json_name, _pouring_block)
+    TABLES[stem + "-failures"] = TableSpec(json_name, _pouring_failures_block)
+    TABLES[stem + "-paired"] = TableSpec(json_name, _pouring_paired_block)
+
+
 # Tab. 3 on each test scene with seeds no earlier table used: one JSON per scene
 SCENE_TABLES = ("seen", "unseen", "novel_probe", "narrow")
 for _scene in SCENE_TABLES:
-    _stem = "pouring-" + _scene.replace("_", "-")
-    TABLES[_stem] = TableSpec(f"pouring_{_scene}.json", _pouring_block)
-    TABLES[_stem + "-failures"] = TableSpec(f"pouring_{_scene}.json", _pouring_failures_block)
-    TABLES[_stem + "-paired"] = TableSpec(f"pouring_{_scene}.json", _pouring_paired_block)
+    _add_pouring_tables("pouring-" + _scene.replace("_", "-"), f"pouring_{_scene}.json")
 
 # the same rows measured again, code unchanged, on seeds no table had used: the JSON names its first seed
 RESEEDED_TABLES = (("seen", 700), ("unseen", 700), ("novel_probe", 700))
 for _scene, _seed in RESEEDED_TABLES:
-    _stem, _json = f"pouring-{_scene.replace('_', '-')}-{_seed}", f"pouring_{_scene}_{_seed}.json"
-    TABLES[_stem] = TableSpec(_json, _pouring_block)
-    TABLES[_stem + "-failures"] = TableSpec(_json, _pouring_failures_block)
-    TABLES[_stem + "-paired"] = TableSpec(_json, _pouring_paired_block)
+    _add_pouring_tables(f"pouring-{_scene.replace('_', '-')}-{_seed}", f"pouring_{_scene}_{_seed}.json")
 TABLES["loop-frames-800"] = TableSpec("loop_frames_800.json", _loop_frames_block)
 TABLES["loop-reliability-800"] = TableSpec("loop_frames_800.json", _loop_reliability_block)
 
