@@ -95,3 +95,50 @@ class LandingBiasEstimator:
         self.accepted += 1
         return True
 
+
+
+class FlowSlopeEstimator:
+    """How the landing moves with the flow, along the pour: a ridge-regressed slope (m per fraction/s).
+
+    A sheet that clings to the outer wall at a trickle separates as the flow grows (the teapot effect), and a
+    faster exit carries farther: either way more flow lands farther out along the pour, by centimetres between the
+    probe and the working flow when the mouth is only 5 cm wide. The slope is fitted to the readings of one
+    stream — each a bias along the pour and the flow it left at — shrunk toward zero by ``ridge`` until the flows
+    spread, and clipped to ``[-max_slope, 0]`` (more flow never lands nearer the lip). Readings farther than
+    ``outlier`` metres from the current fit are not used.
+    """
+
+    def __init__(self, ridge: float = 5e-4, max_slope: float = 0.6, outlier: float = 0.05, window: int = 30) -> None:
+        if ridge <= 0.0 or max_slope < 0.0 or outlier <= 0.0 or window < 2:
+            raise ValueError(f"bad FlowSlopeEstimator settings: ridge={ridge!r}, max_slope={max_slope!r}, "
+                             f"outlier={outlier!r}, window={window!r}")
+        self.ridge, self.max_slope, self.outlier, self.window = ridge, max_slope, outlier, window
+        self.reset()
+
+    def reset(self) -> None:
+        self.slope = 0.0
+        self._items: list[tuple[float, float, float]] = []  # (flow, bias along the pour, weight)
+
+    def _fit(self) -> None:
+        x, y, w = (np.array(v) for v in zip(*self._items))
+        xm, ym = float(np.average(x, weights=w)), float(np.average(y, weights=w))
+        sxy = float(np.sum(w * (x - xm) * (y - ym)))
+        sxx = float(np.sum(w * (x - xm) ** 2))
+        self.slope = float(np.clip(sxy / (sxx + self.ridge), -self.max_slope, 0.0))
+        self._center = (xm, ym)
+
+    def update(self, flow: float, along: float, weight: float = 1.0) -> None:
+        """One reading: ``along`` (m) is the perceived minus predicted landing along the pour, ``flow`` the flow
+        it left at (fraction/s)."""
+        if not (np.isfinite(flow) and np.isfinite(along)) or not 0.0 < weight <= 1.0:
+            return
+        if len(self._items) >= 3:
+            xm, ym = self._center
+            if abs(along - (ym + self.slope * (flow - xm))) > self.outlier:
+                return
+        self._items.append((float(flow), float(along), float(weight)))
+        self._items = self._items[-self.window:]
+        if len(self._items) >= 2:
+            self._fit()
+        else:
+            self._center = (float(flow), float(along))

@@ -24,8 +24,10 @@ rate. They differ only in where they aim:
 * :class:`VisualServoPourer` estimates the model's bias from the perceived
   ``liquid_distance`` (:class:`~policies.landing.LandingBiasEstimator`), each
   reading weighted by perception's confidence and by a physics corridor, and
-  aims with it (the paper's PourIt! loop, with whatever perception the env has).
-  Without readings it is the pose-only pourer.
+  how the landing moves with the flow (:class:`~policies.landing.FlowSlopeEstimator`),
+  and aims with both for the flow it is about to pour (the paper's PourIt! loop,
+  with whatever perception the env has). Without readings it is the pose-only
+  pourer.
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ import numpy as np
 from pourit_gym.control import DEFAULT_CONTROL_HZ, MAX_EE_SPEED, MAX_TILT_RATE
 
 from .flow_estimate import WristFlowEstimator
-from .landing import LandingBiasEstimator, ballistic_lead
+from .landing import FlowSlopeEstimator, LandingBiasEstimator, ballistic_lead
 from .observation import ParsedObservation
 
 
@@ -104,6 +106,15 @@ class PourerConfig:
     corridor_behind: float = 0.08  # m: a crossing farther behind the estimated lip (toward the source) is not liquid
     corridor_beyond: float = 0.07  # m: nor one farther beyond the farthest landing of a fast exit
     corridor_side: float = 0.04  # m: nor one farther to the side of the pouring plane
+    # the landing as a function of the flow: a sheet that clings at the probe flow separates as the flow grows (the
+    # teapot effect), moving the landing by centimetres, which decides a pour into a 5 cm mouth (both chosen on
+    # narrow_validation, seeds 3000-3029: the true distance 83.3 -> 87.8 %; on validation, seeds 1000-1029, 97.8 ->
+    # 95.6 %, two pours of 90, and the pose-only pourer unchanged on both; docs/controller.md)
+    short_miss_holds: bool = True  # a stream landing short of the mouth holds the tilt: tilting back would slow the
+    # exit and make the sheet cling, landing it shorter still (one landing beyond the mouth still tilts back)
+    flow_slope: bool = True  # the servo fits how the landing moves with the plan's flow and aims for the flow to come
+    flow_slope_ridge: float = 5e-4  # the fit's pull toward no slope while the flows have not spread
+    flow_slope_max: float = 0.6  # m per fraction/s: the steepest slope believed
 
     def __post_init__(self) -> None:
         if not 1.0 <= self.control_hz <= 60.0:
@@ -251,6 +262,8 @@ class PoseOnlyPourer:
                 # the stream's regime (clinging, separated) then changes slowly enough for the servo to follow it
                 start = max(min(self.setpoint, rate + cfg.ramp_lead), cfg.probe_flow)
                 self.setpoint = min(start + cfg.ramp_rate * dt, cfg.working_flow)
+            short = float((self._predicted + self.correction - parsed.target_mouth[:2])[1]) > 0.0
+            hold = cfg.short_miss_holds and short
             if onset_miss:  # seen, not yet measured by the (lagging) wrist: stop it now
                 tilt_rate = -cfg.spill_tilt_back
             elif miss > cfg.spill_miss * radius:  # the stream would miss: stop it while the aim moves
@@ -258,6 +271,8 @@ class PoseOnlyPourer:
                 # alone reports long after the wrist last saw flow is not followed)
                 seen = self.sees_stream() and (cfg.wrist_recent <= 0 or self.since_wrist_flow <= cfg.wrist_recent)
                 tilt_rate = -cfg.spill_tilt_back if rate > 0.005 or seen else 0.0
+                if hold:
+                    tilt_rate = 0.0
             else:
                 tilt_rate = float(np.clip(cfg.flow_gain * (self.setpoint - rate), -cfg.max_pour_tilt_rate,
                                           cfg.max_pour_tilt_rate))
@@ -298,6 +313,7 @@ class VisualServoPourer(PoseOnlyPourer):
         super().reset()
         cfg = self.config
         self.bias = LandingBiasEstimator(init_readings=cfg.bias_init_readings, gain=cfg.bias_gain, gate=cfg.bias_gate)
+        self.slope = FlowSlopeEstimator(ridge=cfg.flow_slope_ridge, max_slope=cfg.flow_slope_max)
         self._seen = 0  # consecutive confident readings in the corridor
         self._held: tuple[np.ndarray, float] | None = None  # a reading seen before the flow was confirmed
         self._trust_visual_onset = True  # until perception confirms a flow the wrist never sees
@@ -322,6 +338,7 @@ class VisualServoPourer(PoseOnlyPourer):
         """Forget what the false stream taught, and leave the onset to the wrist for the rest of the episode."""
         self._trust_visual_onset = False
         self.bias.reset()
+        self.slope.reset()
         self.correction = np.zeros(2)
         self._seen, self._held, self._visual_start = 0, None, None
 
@@ -385,6 +402,12 @@ class VisualServoPourer(PoseOnlyPourer):
         return float(-cfg.corridor_behind <= along <= farthest + cfg.corridor_beyond and side <= cfg.corridor_side)
 
     def update_correction(self, observation: ParsedObservation) -> None:
+        self._read(observation)
+        if self.config.flow_slope:
+            self._aim_with_bias()  # the plan's flow moves between readings: so does the landing it predicts
+
+    def _read(self, observation: ParsedObservation) -> None:
+        """Fold this step's reading, if any, into the estimate."""
         if observation.distance_age > 0.5 * self.control_dt:
             # between camera frames the observation repeats the last frame's reading: it was counted when it came
             self._onset_miss = False
@@ -409,7 +432,8 @@ class VisualServoPourer(PoseOnlyPourer):
             self._held = None
             if not self.wrist_confirmed:
                 self._visual_start = self.time
-            self.bias.start(observation.target_mouth[:2] + observation.distance - self._predicted)
+            reading = observation.target_mouth[:2] + observation.distance - self._predicted
+            self.bias.start(self._at_reference_flow(reading, 1.0))
             self._aim_with_bias()
             return
         if self.phase == "search":
@@ -425,12 +449,28 @@ class VisualServoPourer(PoseOnlyPourer):
             held, held_weight = self._held
             self._held = None
             if self.phase != "search":  # the wrist confirmed it: the held reading counts too
-                self.bias.update(held, min(held_weight, 1.0))
+                self.bias.update(self._at_reference_flow(held, held_weight), min(held_weight, 1.0))
         crossing = observation.target_mouth[:2] + observation.distance
-        self.bias.update(crossing - self._predicted, min(weight, 1.0))
+        self.bias.update(self._at_reference_flow(crossing - self._predicted, weight), min(weight, 1.0))
         self._aim_with_bias()
 
+    def _flow(self) -> float:
+        """The flow the plan holds now (fraction/s): the setpoint, at least the probe flow."""
+        return max(self.setpoint, self.config.probe_flow)
+
+    def _at_reference_flow(self, reading: np.ndarray, weight: float) -> np.ndarray:
+        """A bias reading moved to the probe flow along the pour (the y axis) by the fitted slope."""
+        if not self.config.flow_slope:
+            return reading
+        flow = self._flow()
+        self.slope.update(flow, float(reading[1]), min(weight, 1.0))
+        out = np.array(reading, dtype=float)
+        out[1] -= self.slope.slope * (flow - self.config.probe_flow)
+        return out
+
     def _aim_with_bias(self) -> None:
-        """Aim where the estimate says the stream lands."""
+        """Aim where the estimate says the stream lands (at the flow the plan holds now)."""
         if self.bias.initialized:
             self.correction = self.bias.bias.copy()
+            if self.config.flow_slope:
+                self.correction[1] += self.slope.slope * (self._flow() - self.config.probe_flow)

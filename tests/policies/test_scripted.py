@@ -282,3 +282,75 @@ def test_the_lip_comes_lower_over_a_small_mouth_only():
         PourerConfig(min_clearance=0.1)
     with pytest.raises(ValueError, match="clearance_per_radius"):
         PourerConfig(clearance_per_radius=-1.0)
+
+
+def test_the_flow_slope_follows_the_readings_stays_physical_and_skips_outliers():
+    from policies.landing import FlowSlopeEstimator
+
+    est = FlowSlopeEstimator()
+    assert est.slope == 0.0
+    for flow in np.linspace(0.04, 0.18, 15):  # a sheet separating as the flow grows: it lands farther out
+        est.update(float(flow), 0.03 - 0.3 * (flow - 0.04))
+    assert -0.3 <= est.slope < -0.25  # shrunk a little toward 0 by the ridge
+    est.update(0.18, 0.5)  # a blob half a metre away: not this stream
+    assert -0.3 <= est.slope < -0.25
+    est.update(float("nan"), 0.0)
+    est.update(0.1, 0.0, weight=0.0)  # ignored, not a crash
+    assert -0.3 <= est.slope < -0.25
+    est.reset()
+    for flow in np.linspace(0.04, 0.18, 15):  # more flow landing nearer the lip is not physics: no slope
+        est.update(float(flow), 0.3 * flow)
+    assert est.slope == 0.0
+    one_flow = FlowSlopeEstimator()
+    for along in (0.01, -0.01, 0.02):  # readings at one flow say nothing about a slope
+        one_flow.update(0.04, along)
+    assert one_flow.slope == 0.0
+    with pytest.raises(ValueError, match="ridge"):
+        FlowSlopeEstimator(ridge=0.0)
+
+
+def test_with_a_flow_slope_the_servo_aims_for_the_flow_it_is_about_to_pour():
+    """The estimate is held at the probe flow; the aim moves along the pour with the setpoint by the fitted slope,
+    between readings too, so a stream that will land farther out as the flow ramps is aimed for before it does."""
+    cfg = PourerConfig()
+    pol = VisualServoPourer(cfg)
+    pol.phase = "pour"
+    obs = _obs()
+    pol._predicted = pol.predicted_landing(obs)
+    for flow in np.linspace(cfg.probe_flow, 0.12, 9):
+        pol.setpoint = float(flow)
+        offset = np.array([0.0, 0.02 - 0.3 * (flow - cfg.probe_flow)])
+        pol.update_correction(_obs(pol._predicted + offset - obs.target_mouth[:2]))
+    slope = pol.slope.slope
+    assert -0.3 <= slope < -0.2
+    pol.setpoint = cfg.working_flow
+    pol.update_correction(_obs(valid=False))  # no reading: the aim still moves with the plan's flow
+    assert pol.correction[1] == pytest.approx(pol.bias.bias[1] + slope * (cfg.working_flow - cfg.probe_flow))
+    assert pol.correction[1] < 0.02 - 0.3 * (0.12 - cfg.probe_flow) + 0.005  # ahead of the last reading's landing
+    off = VisualServoPourer(dataclasses.replace(cfg, flow_slope=False))  # the constant bias
+    off.phase, off._predicted = "pour", pol._predicted
+    off.setpoint = cfg.working_flow
+    for _ in range(3):
+        off.update_correction(_obs(pol._predicted + np.array([0.0, 0.02]) - obs.target_mouth[:2]))
+    assert off.correction == pytest.approx([0.0, 0.02])  # whatever the flow
+
+
+@pytest.mark.parametrize("holds", [True, False])
+def test_a_stream_landing_short_holds_the_tilt_one_landing_beyond_tilts_back(monkeypatch, holds):
+    """Tilting back slows the exit and makes a sheet cling: the landing moves toward the source. So a stream that
+    lands beyond the mouth tilts back, and one that lands short of it (toward the source) holds the tilt."""
+    monkeypatch.setattr(ParsedObservation, "parse", classmethod(lambda cls, parsed: parsed))
+    obs = _obs()
+    mouth = obs.target_mouth[:2]
+
+    def tilt_rate(landing_offset) -> float:
+        pol = PoseOnlyPourer(PourerConfig(short_miss_holds=holds))
+        pol.phase, pol.wrist_confirmed, pol.setpoint = "pour", True, 0.1
+        pol.flow.rate = 0.1  # the wrist sees flow
+        pol.predicted_landing = lambda o: mouth + np.asarray(landing_offset)  # type: ignore[method-assign]
+        pol.flow.update = lambda reading: None  # type: ignore[method-assign]
+        return float(pol.act(obs)[3])
+
+    beyond, short = (0.0, -0.05), (0.0, 0.05)  # the stream leaves toward -y: beyond the mouth, or short of it
+    assert tilt_rate(beyond) < 0.0
+    assert (tilt_rate(short) == 0.0) if holds else (tilt_rate(short) < 0.0)

@@ -76,17 +76,18 @@ def test_an_onset_miss_the_wrist_never_confirms_is_undone():
 
 @pytest.mark.parametrize("wrist_recent", [0.0, 1.0])
 def test_a_miss_perception_alone_reports_long_after_the_wrist_saw_flow_does_not_tilt_back(wrist_recent):
-    """The estimate says the stream lands 6 cm short (outside the mouth) and perception keeps reporting it, but the
-    wrist has seen no flow for 5 s: guarded, the servo does not tilt back on perception alone."""
+    """The estimate says the stream lands 6 cm beyond the mouth and perception keeps reporting it, but the wrist has
+    seen no flow for 5 s: guarded, the servo does not tilt back on perception alone. (Beyond: a stream landing short
+    holds the tilt anyway, ``short_miss_holds``.)"""
     pol = VisualServoPourer(PourerConfig(wrist_recent=wrist_recent))
     pol.phase, pol.wrist_confirmed, pol.setpoint = "pour", True, 0.1
-    short = np.array([0.0, 0.06])
+    beyond = np.array([0.0, -0.06])
     for _ in range(2):
-        pol.bias.update(short)
-    pol.act(_aimed(short))
+        pol.bias.update(beyond)
+    pol.act(_aimed(beyond))
     pol.since_wrist_flow = 5.0
-    tilt = pol.act(_aimed(short))[3]
-    assert pol.sees_stream() and np.linalg.norm(pol.correction - short) < 0.01
+    tilt = pol.act(_aimed(beyond))[3]
+    assert pol.sees_stream() and np.linalg.norm(pol.correction - beyond) < 0.01
     assert tilt >= 0.0 if wrist_recent else tilt < 0.0
 
 
