@@ -8,6 +8,12 @@ rings); it compares each perceived crossing with the landing the model predicted
 from the lip one step earlier, when that liquid left it, and filters the
 difference. The estimate does not depend on the correction already applied, so
 there is no loop to destabilise: aiming with it is a feed-forward.
+
+The bias is not the same at every flow: a sheet that clings to the outer wall at
+a trickle separates as the flow grows (the teapot effect), so the landing moves
+outward by centimetres between the probe and the working flow.
+:class:`FlowSlopeEstimator` fits that dependence per stream, and the servo aims
+for the flow it is about to pour rather than the one it last saw.
 """
 
 from __future__ import annotations
