@@ -45,9 +45,10 @@ from .observation import ParsedObservation
 
 @dataclass
 class PourerConfig:
-    """The pourers' settings. Every default was chosen on the ``"validation"`` scene (seeds 1000–1059), never on
-    the scenes and seeds the README's tables report (docs/evaluation.md); ``python -m benchmarks.pouring_success --scene
-    validation --seed 1000`` re-runs that check."""
+    """The pourers' settings. Every default was chosen on the ``"validation"`` scene (seeds 1000–1059) — those for
+    small mouths (the lip's clearance, the landing as a function of the flow) on ``"narrow_validation"`` (seeds from
+    3000), and checked on ``"validation"`` — never on the scenes and seeds the README's tables report
+    (docs/evaluation.md); ``python -m benchmarks.pouring_success --scene validation --seed 1000`` re-runs that check."""
 
     control_hz: float = DEFAULT_CONTROL_HZ  # the env's control rate (``env.unwrapped.control_hz``): rates use it
     clearance: float = 0.08  # m: planned lip height above the target mouth (a wide one: see below)
