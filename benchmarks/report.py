@@ -291,12 +291,14 @@ SCENE_TABLES = ("seen", "unseen", "novel_probe", "narrow")
 for _scene in SCENE_TABLES:
     _add_pouring_tables("pouring-" + _scene.replace("_", "-"), f"pouring_{_scene}.json")
 
-# the same rows on other seeds — measured again with the code unchanged (700), or with the controller before the
-# flow-indexed landing (300, narrow 400): the JSON names its first seed
-RESEEDED_TABLES = (("seen", 700), ("unseen", 700), ("novel_probe", 700),
-                   ("seen", 300), ("unseen", 300), ("novel_probe", 300), ("narrow", 400))
+# the same rows measured again, code unchanged, on seeds no table had used: the JSON names its first seed
+RESEEDED_TABLES = (("seen", 700), ("unseen", 700), ("novel_probe", 700))
 for _scene, _seed in RESEEDED_TABLES:
     _add_pouring_tables(f"pouring-{_scene.replace('_', '-')}-{_seed}", f"pouring_{_scene}_{_seed}.json")
+# history: the four scenes' success tables with the controller before the flow-indexed landing
+EARLIER_TABLES = (("seen", 300), ("unseen", 300), ("novel_probe", 300), ("narrow", 400))
+for _scene, _seed in EARLIER_TABLES:
+    TABLES[f"pouring-{_scene.replace('_', '-')}-{_seed}"] = TableSpec(f"pouring_{_scene}_{_seed}.json", _pouring_block)
 TABLES["loop-frames-800"] = TableSpec("loop_frames_800.json", _loop_frames_block)
 TABLES["loop-reliability-800"] = TableSpec("loop_frames_800.json", _loop_reliability_block)
 
