@@ -102,7 +102,6 @@ class LandingBiasEstimator:
         return True
 
 
-
 class FlowSlopeEstimator:
     """How the landing moves with the flow, along the pour: a ridge-regressed slope (m per fraction/s).
 
@@ -124,6 +123,7 @@ class FlowSlopeEstimator:
     def reset(self) -> None:
         self.slope = 0.0
         self._items: list[tuple[float, float, float]] = []  # (flow, bias along the pour, weight)
+        self._center = (0.0, 0.0)  # the fit's weighted mean (flow, bias): read once three readings are in
 
     def _fit(self) -> None:
         x, y, w = (np.array(v) for v in zip(*self._items))
@@ -146,5 +146,3 @@ class FlowSlopeEstimator:
         self._items = self._items[-self.window:]
         if len(self._items) >= 2:
             self._fit()
-        else:
-            self._center = (float(flow), float(along))

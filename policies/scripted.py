@@ -224,7 +224,8 @@ class PoseOnlyPourer:
         lip = parsed.source_lip(cfg.mouth_fraction)
         error = aim - lip
         velocity = cfg.position_gain * error + parsed.target_velocity
-        miss = float(np.linalg.norm(self._predicted + self.correction - parsed.target_mouth[:2]))
+        landing_offset = self._predicted + self.correction - parsed.target_mouth[:2]  # the aim's landing - mouth
+        miss = float(np.linalg.norm(landing_offset))
         radius = miss_radius(parsed)
         rate = self.flow.rate
         self.since_wrist_flow = 0.0 if rate > 0.005 else self.since_wrist_flow + dt
@@ -263,8 +264,6 @@ class PoseOnlyPourer:
                 # the stream's regime (clinging, separated) then changes slowly enough for the servo to follow it
                 start = max(min(self.setpoint, rate + cfg.ramp_lead), cfg.probe_flow)
                 self.setpoint = min(start + cfg.ramp_rate * dt, cfg.working_flow)
-            short = float((self._predicted + self.correction - parsed.target_mouth[:2])[1]) > 0.0
-            hold = cfg.short_miss_holds and short
             if onset_miss:  # seen, not yet measured by the (lagging) wrist: stop it now
                 tilt_rate = -cfg.spill_tilt_back
             elif miss > cfg.spill_miss * radius:  # the stream would miss: stop it while the aim moves
@@ -272,7 +271,7 @@ class PoseOnlyPourer:
                 # alone reports long after the wrist last saw flow is not followed)
                 seen = self.sees_stream() and (cfg.wrist_recent <= 0 or self.since_wrist_flow <= cfg.wrist_recent)
                 tilt_rate = -cfg.spill_tilt_back if rate > 0.005 or seen else 0.0
-                if hold:
+                if cfg.short_miss_holds and landing_offset[1] > 0.0:  # short: toward the source (the pour is -y)
                     tilt_rate = 0.0
             else:
                 tilt_rate = float(np.clip(cfg.flow_gain * (self.setpoint - rate), -cfg.max_pour_tilt_rate,
@@ -404,8 +403,7 @@ class VisualServoPourer(PoseOnlyPourer):
 
     def update_correction(self, observation: ParsedObservation) -> None:
         self._read(observation)
-        if self.config.flow_slope:
-            self._aim_with_bias()  # the plan's flow moves between readings: so does the landing it predicts
+        self._aim_with_bias()  # every step: with the flow slope the plan's flow, and the landing, move between readings
 
     def _read(self, observation: ParsedObservation) -> None:
         """Fold this step's reading, if any, into the estimate."""
@@ -435,7 +433,6 @@ class VisualServoPourer(PoseOnlyPourer):
                 self._visual_start = self.time
             reading = observation.target_mouth[:2] + observation.distance - self._predicted
             self.bias.start(self._at_reference_flow(reading, 1.0))
-            self._aim_with_bias()
             return
         if self.phase == "search":
             # the flow is not confirmed yet: keep a confident reading, use it once it is (by the next one, or the
@@ -453,7 +450,6 @@ class VisualServoPourer(PoseOnlyPourer):
                 self.bias.update(self._at_reference_flow(held, held_weight), min(held_weight, 1.0))
         crossing = observation.target_mouth[:2] + observation.distance
         self.bias.update(self._at_reference_flow(crossing - self._predicted, weight), min(weight, 1.0))
-        self._aim_with_bias()
 
     def _flow(self) -> float:
         """The flow the plan holds now (fraction/s): the setpoint, at least the probe flow."""
