@@ -248,6 +248,10 @@ def merge(paths: list[Path], out: Path | None = None, episode_paths: list[Path] 
     command = "python -m benchmarks.pouring_success --merge " + " ".join(str(p) for p in paths)
     if episode_paths:
         command += " --merge-episodes " + " ".join(str(p) for p in episode_paths)
+    if out:
+        command += f" --json {out}"
+    if episodes_out:
+        command += f" --episodes-out {episodes_out}"
     merged = {"episodes": episodes, "seed": seed, "scene": scene, "motions": motions, "perception_hz": perception_hz,
               "elapsed_s": elapsed, "machine": _machines(runs), "workers": runs[0].get("workers"),
               "command": "; ".join([*(r["command"] for r in runs), command]), "table": table}

@@ -2,8 +2,9 @@
 
 Each step of an episode, :class:`FailureTracker` reads what the simulator knows —
 the true lip (from the liquid model), the pose stub's estimate of it, the true
-crossing of the stream at the mouth's height, the spilled fraction, the mouth's
-path — and :meth:`FailureTracker.cause` names the first of these that explains a
+crossing of the stream at the mouth's height (from the true particles, two in the
+air being enough: the first second of a pour is a trickle), the spilled fraction,
+the mouth's path — and :meth:`FailureTracker.cause` names the first of these that explains a
 failure:
 
 * ``time-out``: the episode hit the time limit;
@@ -24,6 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from perception.geometry.lifting import liquid_to_target_distance
 from pourit_gym.task import SUCCESS_MAX_SPILL
 
 from .landing import ballistic_lead
@@ -63,17 +65,20 @@ class FailureTracker:
         self.mouth_travel = max(self.mouth_travel, float(np.linalg.norm(mouth[:2] - self.mouth_start[:2])))
         if time - self.flow_start <= ONSET_S:
             self.onset_spill = float(info["spilled"])
-        crossing = np.asarray(info["true_distance"], dtype=float)
-        if time - self.flow_start > EARLY_S or not np.all(np.isfinite(crossing)):
+        if time - self.flow_start > EARLY_S or info["in_flight"] <= 0:
             return
+        # the true particles' crossing, from as few as two in the air: the early stream is a thin trickle, which
+        # ``info["true_distance"]`` (the camera-like reading, five points at least) does not report
+        crossing, valid = liquid_to_target_distance(env.liquid.flying_positions(), mouth, min_points=2)
         src_pos, src_R = env.world.robot.held_pose()
         _, true_lip, _, _ = env.liquid.spout(src_pos, src_R)
         est = env.pose_estimates()["source"]
         est_lip = estimated_lip(est.position, est.rotation, est.size, self.model.mouth_fraction)
-        lead = ballistic_lead(self.model.exit_speed, true_lip[2] - mouth[2])
-        modelled = true_lip[:2] + np.array([0.0, -lead])
         self.lip_errors.append(float(est_lip[1] - true_lip[1]))  # along the pour (world y)
-        self.model_errors.append(float((mouth[:2] + crossing)[1] - modelled[1]))
+        if valid:
+            lead = ballistic_lead(self.model.exit_speed, true_lip[2] - mouth[2])
+            modelled = true_lip[:2] + np.array([0.0, -lead])
+            self.model_errors.append(float((mouth[:2] + crossing)[1] - modelled[1]))
 
     def diagnostics(self) -> dict[str, float]:
         med = lambda v: float(np.median(v)) if v else float("nan")  # noqa: E731

@@ -73,6 +73,8 @@ def test_runs_merge_into_one_table(tmp_path):
     runs = [tmp_path / f"{m}.json" for m in ("pose-only", "oracle")]
     episodes = [tmp_path / f"{m}.jsonl" for m in ("pose-only", "oracle")]
     both = pouring_success.merge(runs, tmp_path / "both.json", episodes, tmp_path / "both.jsonl")
+    # the command it records reproduces the merge, outputs included
+    assert both["command"].endswith(f"--json {tmp_path / 'both.json'} --episodes-out {tmp_path / 'both.jsonl'}")
     records = [json.loads(line) for p in episodes for line in p.read_text().splitlines()]
     assert both["paired"] == pouring_success.paired_comparisons(records) and both["paired"]["pose-only"]["oracle"]
     assert (tmp_path / "both.jsonl").read_text().splitlines() == [json.dumps(r) for r in records]

@@ -50,6 +50,41 @@ def test_summary_is_the_arithmetic_of_the_episodes():
     assert s["mean_sim_time"] == pytest.approx(np.mean([r.steps * 0.1 for r in res]))
 
 
+def test_the_failure_tracker_measures_the_first_trickle():
+    """A pour starts as a trickle: two particles in the air, too few for ``info["true_distance"]`` (NaN). The
+    tracker still measures where it crosses the mouth's height, so a pour that fails from its first drops is
+    named by its lip and stream-model errors instead of falling through to "target motion"."""
+    from types import SimpleNamespace
+
+    from policies.failure import FailureTracker
+
+    mouth = np.array([0.6, 0.0, 0.10])
+    lip = np.array([0.6, 0.05, 0.15])  # the true lip, 5 cm above the mouth and 5 cm behind it
+    # two particles that cross the mouth's height 3 cm short of the mouth centre (toward the source)
+    trickle = np.array([[0.6, 0.03, 0.12], [0.6, 0.03, 0.08]])
+    axes = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # spout toward -y
+    env = SimpleNamespace(
+        true_target_mouth=lambda: mouth.copy(),
+        episode=SimpleNamespace(target=SimpleNamespace(mouth_radius=0.025)),
+        liquid=SimpleNamespace(flying_positions=lambda: trickle, spout=lambda pos, R: (None, lip, None, None)),
+        world=SimpleNamespace(robot=SimpleNamespace(held_pose=lambda: (np.zeros(3), np.eye(3)))),
+        pose_estimates=lambda: {"source": SimpleNamespace(position=np.array([0.6, 0.09, 0.10]), rotation=axes,
+                                                          size=np.array([0.1, 0.08]))},
+    )
+    tracker = FailureTracker()
+    for k in range(5):  # a moving mouth: it travels 4 cm, farther than its radius
+        mouth[0] = 0.6 + 0.01 * k
+        trickle[:, 0] = mouth[0]
+        tracker.observe(env, {"time": 1.0 + 0.1 * k, "in_flight": 2, "spilled": 0.001 * k,
+                              "true_distance": np.array([np.nan, np.nan])})
+    diag = tracker.diagnostics()
+    assert np.isfinite(diag["lip_error_cm"]) and np.isfinite(diag["model_error_cm"])
+    lead = 100 * 0.35 * np.sqrt(2 * 0.05 / 9.81)  # the nominal model's landing from the true lip (cm)
+    assert diag["model_error_cm"] == pytest.approx(3.0 - (5.0 - lead), abs=0.05)
+    failed = {"is_success": False, "spilled": 0.05, "in_target": 0.4}
+    assert tracker.cause(failed, truncated=False) in ("pose error", "stream-model error")
+
+
 def test_failures_are_named_by_their_cause():
     from policies.failure import CAUSES, FailureTracker
 
