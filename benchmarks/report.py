@@ -299,6 +299,10 @@ for _scene, _seed in RESEEDED_TABLES:
 EARLIER_TABLES = (("seen", 300), ("unseen", 300), ("novel_probe", 300), ("narrow", 400))
 for _scene, _seed in EARLIER_TABLES:
     TABLES[f"pouring-{_scene.replace('_', '-')}-{_seed}"] = TableSpec(f"pouring_{_scene}_{_seed}.json", _pouring_block)
+# history: the four scenes' success tables with the flow-indexed landing before the lower pre-tilt
+PRE_TILT_TABLES = (("seen", 1200), ("unseen", 1200), ("novel_probe", 1200), ("narrow", 1200))
+for _scene, _seed in PRE_TILT_TABLES:
+    TABLES[f"pouring-{_scene.replace('_', '-')}-{_seed}"] = TableSpec(f"pouring_{_scene}_{_seed}.json", _pouring_block)
 TABLES["loop-frames-800"] = TableSpec("loop_frames_800.json", _loop_frames_block)
 TABLES["loop-reliability-800"] = TableSpec("loop_frames_800.json", _loop_reliability_block)
 

@@ -62,7 +62,10 @@ class PourerConfig:
     mouth_fraction: float = 0.7  # estimated mouth radius as a fraction of the estimated half-width
     position_gain: float = 3.5  # 1/s
     approach_tolerance: float = 0.01  # m
-    pre_tilt: float = 0.85  # rad: reached quickly once near the pouring point (no preset source pours before 0.9)
+    # rad: reached quickly once near the pouring point (no preset source pours before 0.9); the slow search covers
+    # the rest, so a source whose onset comes early (a glugging cruet, a full bottle) starts with a trickle, not a
+    # burst (0.75 chosen on narrow_validation over 450 episodes: 83.6 -> 87.1 % with the true distance; was 0.85)
+    pre_tilt: float = 0.75
     pre_tilt_rate: float = 1.0  # rad/s on the way to ``pre_tilt``
     pre_tilt_distance: float = 0.08  # m from the pouring point (horizontally) where the pre-tilt may start
     stop_tilt_rate: float = 1.2  # rad/s when setting the source upright
