@@ -184,6 +184,9 @@ class PoseOnlyPourer:
         """Whether the current reading shows a stream (pose-only: never); the search holds its tilt meanwhile."""
         return False
 
+    def begin_search(self) -> None:
+        """Called once, as the search for the onset begins (pose-only: nothing to do)."""
+
     def stream_confirmed(self) -> bool:
         """Whether perception alone has confirmed the flow (pose-only: never; it waits for the wrist)."""
         return False
@@ -241,6 +244,7 @@ class PoseOnlyPourer:
             if near and parsed.tilt >= cfg.pre_tilt - 0.02 and np.linalg.norm(error) < 3 * cfg.approach_tolerance:
                 self._set_phase("search")
                 self.flow.watch()
+                self.begin_search()
         onset_miss = self.sees_onset_miss()
         if self.phase == "search":
             tilt_rate = 0.0 if self.sees_stream() else cfg.search_rate
@@ -336,6 +340,14 @@ class VisualServoPourer(PoseOnlyPourer):
 
     def sees_stream(self) -> bool:
         return self._trust_visual_onset and self._seen > 0
+
+    def begin_search(self) -> None:
+        """The pre-tilt is over and the search for the onset begins: a stream perception saw while the source was
+        still tilting toward ``pre_tilt`` (where no preset source pours) confirms nothing, so the count of
+        consistent readings starts again here. Its readings did count as dry ones: such a stream, still seen in
+        the search while the wrist sees no flow, blinds the servo by ``dry_reading_limit`` — instead of being
+        confirmed in the search's first step, and then by a false wrist onset."""
+        self._seen, self._last_crossing, self._held = 0, None, None
 
     def visual_onset_refuted(self) -> None:
         """Forget what the false stream taught, and leave the onset to the wrist for the rest of the episode."""

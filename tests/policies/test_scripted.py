@@ -10,6 +10,7 @@ import pytest
 from policies import PoseOnlyPourer, PourerConfig, VisualServoPourer
 from policies.flow_estimate import WristFlowEstimator
 from policies.landing import LandingBiasEstimator, ballistic_lead
+from policies.scripted import planned_clearance
 from policies.observation import ParsedObservation
 
 
@@ -178,6 +179,36 @@ def test_a_stream_only_perception_sees_is_refuted_by_the_wrist(monkeypatch):
     for _ in range(4):
         pol.act(_obs(false_stream))
     assert pol.phase == "search" and not pol.sees_stream()  # perception no longer confirms, nor holds the tilt
+
+
+@pytest.mark.parametrize("restart", [True, False])
+def test_a_stream_seen_during_the_pre_tilt_confirms_nothing(monkeypatch, restart):
+    """A stream perception reports while the source still tilts toward ``pre_tilt`` (no liquid can leave yet) is
+    counted as dry readings; when the search begins it no longer counts toward confirming a flow, so seen on in
+    the search it blinds the servo instead of taking it straight to the probe flow (where a false wrist onset
+    then confirmed it: the phantom stream of ``benchmarks.wrong_perception``)."""
+    monkeypatch.setattr(ParsedObservation, "parse", classmethod(lambda cls, parsed: parsed))  # act() on _obs()
+    if not restart:  # the behaviour before, for contrast
+        monkeypatch.setattr(VisualServoPourer, "begin_search", lambda self: None)
+    pol = VisualServoPourer()
+    cfg, obs = pol.config, _obs()
+    clearance = planned_clearance(cfg, obs)
+    aim = obs.target_mouth + np.array([0.0, ballistic_lead(cfg.exit_speed, clearance), clearance])
+    arrived = dataclasses.replace(obs, source_center=obs.source_center + aim - obs.source_lip(cfg.mouth_fraction))
+    phantom = pol.predicted_landing(arrived) + np.array([0.0, 0.03]) - arrived.target_mouth[:2]
+    pol.act(dataclasses.replace(arrived, tilt=0.0, distance_valid=False))  # the carry starts upright: nothing seen
+    readings = int(round(cfg.dry_reading_limit / pol.control_dt))
+    for _ in range(readings - 1):
+        pol.act(dataclasses.replace(arrived, distance=phantom, tilt=0.5))  # tilting toward pre_tilt
+    assert pol.phase == "approach" and pol.stream_confirmed() and not pol.blind
+    pol.act(dataclasses.replace(arrived, distance=phantom, tilt=cfg.pre_tilt))  # pre-tilt reached: the search
+    assert pol._dry_seen == pytest.approx(cfg.dry_reading_limit)  # the limit reached, not passed
+    if restart:
+        assert pol.phase == "search" and not pol.stream_confirmed()
+        pol.act(dataclasses.replace(arrived, distance=phantom, tilt=cfg.pre_tilt))
+        assert pol.phase == "search" and pol.blind and not pol.sees_stream()
+    else:
+        assert pol.phase == "probe" and not pol.wrist_confirmed  # confirmed by perception alone, in one step
 
 
 @pytest.mark.parametrize("enabled", [True, False])
