@@ -343,8 +343,9 @@ class VisualServoPourer(PoseOnlyPourer):
 
     def begin_search(self) -> None:
         """The pre-tilt is over and the search for the onset begins: a stream perception saw while the source was
-        still tilting toward ``pre_tilt`` (where no preset source pours) confirms nothing, so the count of
-        consistent readings starts again here. Its readings did count as dry ones: such a stream, still seen in
+        still tilting toward ``pre_tilt`` (before the wrist watches for flow; no source of the training scenes pours
+        that early, though novel_probe's glass shapes can) confirms nothing, so the count of consistent readings
+        starts again here. Its readings did count as dry ones: such a stream, still seen in
         the search while the wrist sees no flow, blinds the servo by ``dry_reading_limit`` — instead of being
         confirmed in the search's first step, and then by a false wrist onset."""
         self._seen, self._last_crossing, self._held = 0, None, None
