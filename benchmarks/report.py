@@ -295,13 +295,12 @@ for _scene in SCENE_TABLES:
 RESEEDED_TABLES = (("seen", 700), ("unseen", 700), ("novel_probe", 700))
 for _scene, _seed in RESEEDED_TABLES:
     _add_pouring_tables(f"pouring-{_scene.replace('_', '-')}-{_seed}", f"pouring_{_scene}_{_seed}.json")
-# history: the four scenes' success tables with the controller before the flow-indexed landing
-EARLIER_TABLES = (("seen", 300), ("unseen", 300), ("novel_probe", 300), ("narrow", 400))
+# history: the four scenes' success tables of earlier controllers, each named by its first seed
+EARLIER_TABLES = (
+    ("seen", 300), ("unseen", 300), ("novel_probe", 300), ("narrow", 400),  # before the flow-indexed landing
+    ("seen", 1200), ("unseen", 1200), ("novel_probe", 1200), ("narrow", 1200),  # before the lower pre-tilt
+)
 for _scene, _seed in EARLIER_TABLES:
-    TABLES[f"pouring-{_scene.replace('_', '-')}-{_seed}"] = TableSpec(f"pouring_{_scene}_{_seed}.json", _pouring_block)
-# history: the four scenes' success tables with the flow-indexed landing before the lower pre-tilt
-PRE_TILT_TABLES = (("seen", 1200), ("unseen", 1200), ("novel_probe", 1200), ("narrow", 1200))
-for _scene, _seed in PRE_TILT_TABLES:
     TABLES[f"pouring-{_scene.replace('_', '-')}-{_seed}"] = TableSpec(f"pouring_{_scene}_{_seed}.json", _pouring_block)
 TABLES["loop-frames-800"] = TableSpec("loop_frames_800.json", _loop_frames_block)
 TABLES["loop-reliability-800"] = TableSpec("loop_frames_800.json", _loop_reliability_block)

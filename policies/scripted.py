@@ -345,10 +345,10 @@ class VisualServoPourer(PoseOnlyPourer):
         """The pre-tilt is over and the search for the onset begins: a stream perception saw while the source was
         still tilting toward ``pre_tilt`` (before the wrist watches for flow; no source of the training scenes pours
         that early, though novel_probe's glass shapes can) confirms nothing, so the count of consistent readings
-        starts again here. Its readings did count as dry ones: such a stream, still seen in
-        the search while the wrist sees no flow, blinds the servo by ``dry_reading_limit`` — instead of being
-        confirmed in the search's first step, and then by a false wrist onset."""
-        self._seen, self._last_crossing, self._held = 0, None, None
+        starts again here. Its readings did count as dry ones: such a stream, still seen in the search while the
+        wrist sees no flow, blinds the servo by ``dry_reading_limit`` — instead of being confirmed in the search's
+        first step, and then by a false wrist onset. (No reading is held yet: only the search holds one.)"""
+        self._seen, self._last_crossing = 0, None
 
     def visual_onset_refuted(self) -> None:
         """Forget what the false stream taught, and leave the onset to the wrist for the rest of the episode."""

@@ -183,7 +183,7 @@ def test_a_stream_only_perception_sees_is_refuted_by_the_wrist(monkeypatch):
 
 @pytest.mark.parametrize("restart", [True, False])
 def test_a_stream_seen_during_the_pre_tilt_confirms_nothing(monkeypatch, restart):
-    """A stream perception reports while the source still tilts toward ``pre_tilt`` (no liquid can leave yet) is
+    """A stream perception reports while the source still tilts toward ``pre_tilt`` (before the wrist watches) is
     counted as dry readings; when the search begins it no longer counts toward confirming a flow, so seen on in
     the search it blinds the servo instead of taking it straight to the probe flow (where a false wrist onset
     then confirmed it: the phantom stream of ``benchmarks.wrong_perception``)."""
