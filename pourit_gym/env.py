@@ -185,7 +185,11 @@ class PourEnv(gym.Env):
       ``"pourit_st"``; the paper's MiT-B0 recipe is ``"pourit-mitb0"``); a removed
       key fails naming its replacement. Episodes are unchanged. Since 2026-12-18
       the camera's rate is ``perception_hz`` (the control rate by default, as
-      before) and the observation carries ``distance_age``.
+      before) and the observation carries ``distance_age``. Since 2026-12-24 a
+      clinging sheet's path turns smoothly from along the outer wall to straight
+      down as the wall flattens (it switched at a tilt of 78.5°): episodes with a
+      clinging sheet past about 66° of tilt land differently; every other draw
+      is unchanged.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}

@@ -71,6 +71,10 @@ def weir_flow(head: float, mouth_radius: float, coefficient: float) -> float:
     return float(min(weir, orifice))
 
 
+# a clinging sheet follows a wall that descends at least this steeply (sine of its slope: 23.6°), drips straight
+# down from a horizontal one, and blends the two in between (centred on the 11.5° where it used to switch)
+CLING_FULL_DESCENT = 0.4
+
 @dataclass(frozen=True)
 class TargetGeometry:
     """The target's collision profile in its own upright frame (origin: bottom centre)."""
@@ -257,13 +261,19 @@ class Liquid:
     def _clinging(self, lip: np.ndarray, rotation: np.ndarray, r_stream: float) -> tuple[np.ndarray, np.ndarray]:
         """Where, and in which direction, a sheet that clung to the outer wall leaves it.
 
-        It runs ``cling_drop`` down the outside of the wall from the lip — along the
-        wall (toward the base) while the wall descends, straight down once it no
-        longer does (tilted past 90°) — and falls off there, its velocity turned
-        along its path.
+        It runs ``cling_drop`` from the lip and falls off there, its velocity turned
+        along its path: down the outside of the wall (toward the base) while the wall
+        descends steeply, turning smoothly to straight down as the wall flattens (the
+        sheet then hangs from an overhang and drips) and straight down once the wall
+        no longer descends (tilted past 90°). The turn is a blend, not a switch: a
+        switch (it was one, at a wall 11.5° below horizontal, a tilt of 78.5°) moved
+        a clinging sheet's landing by up to 10 cm within a degree of tilt, a jump no
+        real sheet makes and no controller can follow.
         """
         along_wall = -rotation[:, 2]  # from the mouth toward the base, on the outside
-        path = along_wall if along_wall[2] < -0.2 else np.array([0.0, 0.0, -1.0])
+        descent = max(-float(along_wall[2]), 0.0)  # sine of the wall's slope below horizontal
+        w = min(descent / CLING_FULL_DESCENT, 1.0)  # 1: the sheet follows the wall; 0: it drips straight down
+        path = w * along_wall + (1.0 - w) * np.array([0.0, 0.0, -1.0])
         path = path / np.linalg.norm(path)
         ux, uy, _ = rotation[2]
         norm = math.hypot(ux, uy)

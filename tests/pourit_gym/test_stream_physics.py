@@ -66,6 +66,17 @@ def test_the_teapot_effect_releases_the_sheet_lower_and_further_back():
     assert StreamPhysics(separation_speed=0.3, cling_drop=0.03).cling(0.1) == 1.0
 
 
+
+def test_a_clinging_sheet_lands_continuously_as_the_tilt_passes_where_the_wall_flattens():
+    """A sheet that clings follows the outer wall while it descends steeply and drips straight down from a flat one;
+    in between the two blend. A switch (at a tilt of 78.5°) moved the landing 10 cm within half a degree."""
+    clinging = StreamPhysics(exit_coefficient=0.5, separation_speed=2.0, cling_drop=0.04)
+    tilts = [76.0, 77.0, 78.0, 78.5, 79.0, 80.0]
+    ys = np.array([_landing(clinging, tilt_deg=t)[0] for t in tilts])
+    assert np.max(np.abs(np.diff(ys))) < 0.01, ys
+    assert _landing(clinging, tilt_deg=60.0)[0] > _landing(clinging, tilt_deg=88.0)[0] + 0.03  # along the wall, back
+
+
 def test_glugging_pulses_the_flow_without_changing_its_mean():
     phys = StreamPhysics(glug_amplitude=0.5, glug_hz=4.0)
     t = np.linspace(0.0, 1.0, 4001)
