@@ -29,6 +29,7 @@ class ParsedObservation:
     distance_valid: bool
     distance_confidence: float  # how far perception trusts that reading, in [0, 1]
     distance_age: float = 0.0  # s since the camera frame behind the reading (0: a new frame this step)
+    target_mouth_diameter: float = float("nan")  # estimated inner mouth diameter (m); NaN: read the box's diameter
 
     @classmethod
     def parse(cls, obs: dict[str, np.ndarray]) -> ParsedObservation:
@@ -36,6 +37,7 @@ class ParsedObservation:
         ld = np.asarray(obs["liquid_distance"], float)
         confidence = float(np.asarray(obs.get("distance_confidence", [1.0 if ld[2] > 0.5 else 0.0]))[0])
         age = float(np.asarray(obs.get("distance_age", [0.0]))[0])  # without it: a new reading every step
+        mouth = float(np.asarray(obs.get("target_mouth_diameter", [np.nan]))[0])  # without it: the box's diameter
         return cls(
             ee=np.asarray(obs["ee_position"], float),
             tilt=float(obs["tilt"][0]),
@@ -52,6 +54,7 @@ class ParsedObservation:
             distance_valid=bool(ld[2] > 0.5),
             distance_confidence=confidence,
             distance_age=age,
+            target_mouth_diameter=mouth,
         )
 
     @property
@@ -60,7 +63,10 @@ class ParsedObservation:
 
     @property
     def target_mouth_radius(self) -> float:
-        return float(self.target_size[1]) / 2
+        """The estimated inner radius at the mouth: what the stream must pass through (an observation without
+        ``target_mouth_diameter`` gives the box's half-width, which overstates a necked or flared mouth)."""
+        d = self.target_mouth_diameter
+        return float(d if np.isfinite(d) and d > 0 else self.target_size[1]) / 2
 
     def source_lip(self, mouth_fraction: float) -> np.ndarray:
         return estimated_lip(self.source_center, self.source_axes, self.source_size, mouth_fraction)

@@ -52,10 +52,11 @@ class PourerConfig:
 
     control_hz: float = DEFAULT_CONTROL_HZ  # the env's control rate (``env.unwrapped.control_hz``): rates use it
     clearance: float = 0.08  # m: planned lip height above the target mouth (a wide one: see below)
-    # over a small mouth the lip comes lower, to ``clearance_per_radius`` estimated radii but not below
+    # over a small mouth the lip comes lower, to ``clearance_per_radius`` estimated mouth radii but not below
     # ``min_clearance``: the landing's spread (the exit speed's and the lip's errors, carried along a fall that
-    # grows as the square root of the drop) must fit inside it (chosen on narrow_validation; every target of the
-    # wide scenes, validation included, has an estimated radius of 4 cm or more and keeps ``clearance``)
+    # grows as the square root of the drop) must fit inside it (chosen on narrow_validation; the wide scenes' mouths
+    # are 4 cm or more and keep ``clearance``, but for seen's vase, unseen's beaker and teapot body, and validation's
+    # pint glass, whose estimate can fall below 4 cm by the stub's size error)
     clearance_per_radius: float = 2.0
     min_clearance: float = 0.05  # m
     exit_speed: float = 0.35  # m/s: the model's nominal exit speed (the episode's own is hidden)
@@ -131,8 +132,9 @@ class PourerConfig:
 
 
 def miss_radius(observation: ParsedObservation) -> float:
-    """The mouth radius that misses are measured in (m): the estimated one, at least 1 cm, so that a size estimate
-    near zero does not make every landing a miss."""
+    """The mouth radius that misses are measured in (m): the estimated inner radius at the mouth (not the box's:
+    a necked jar's box is twice its mouth, and a stream landing outside the neck would count as inside), at least
+    1 cm, so that a size estimate near zero does not make every landing a miss."""
     return max(observation.target_mouth_radius, 0.01)
 
 

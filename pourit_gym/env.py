@@ -99,8 +99,11 @@ class PourEnv(gym.Env):
       fraction to pour;
     * ``source_pose``/``target_pose`` (7,) position + quaternion (x, y, z, w) in
       the NOCS convention (y = symmetry axis, x = spout), ``source_size``/
-      ``target_size`` (2,) height and diameter (m), ``target_velocity`` (3,) —
-      all from the SAR-Net-style pose stub (:mod:`pourit_gym.pose_stub`);
+      ``target_size`` (2,) height and diameter (m) of the NOCS box,
+      ``target_mouth_diameter`` (1,) the target's inner diameter at the mouth
+      (m: what the pour must pass through; a necked jar's is half its box's),
+      ``target_velocity`` (3,) — all from the SAR-Net-style pose stub
+      (:mod:`pourit_gym.pose_stub`);
     * ``liquid_distance`` (3,) ``(dx, dy, valid)``: perceived horizontal offset
       (m) of where the stream crosses the estimated target-mouth height from the
       estimated mouth centre (:mod:`pourit_gym.liquid_distance`); zeros with
@@ -189,7 +192,8 @@ class PourEnv(gym.Env):
       clinging sheet's path turns smoothly from along the outer wall to straight
       down as the wall flattens (it switched at a tilt of 78.5°): episodes with a
       clinging sheet past about 66° of tilt land differently; every other draw
-      is unchanged.
+      is unchanged. Since 2026-12-25 the observation carries
+      ``target_mouth_diameter`` (episodes and images unchanged).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -259,6 +263,7 @@ class PourEnv(gym.Env):
                 "source_size": _box(0, 1, 2),
                 "target_pose": _box(-2, 2, 7),
                 "target_size": _box(0, 1, 2),
+                "target_mouth_diameter": _box(0, 1, 1),
                 "target_velocity": _box(-1, 1, 3),
                 "liquid_distance": _box(-1, 1, 3),
                 "distance_confidence": _box(0, 1, 1),
@@ -363,10 +368,12 @@ class PourEnv(gym.Env):
         tgt_center = tgt_pos + np.array([0.0, 0.0, ep.target.height / 2])
         return {
             "source": self.pose_stub.observe(
-                "source", self.time, src_pos, src_R, np.array([ep.source.height, 2 * ep.source.max_radius])
+                "source", self.time, src_pos, src_R, np.array([ep.source.height, 2 * ep.source.max_radius]),
+                2 * ep.source.mouth_radius,
             ),
             "target": self.pose_stub.observe(
-                "target", self.time, tgt_center, np.eye(3), np.array([ep.target.height, 2 * ep.target.max_radius])
+                "target", self.time, tgt_center, np.eye(3), np.array([ep.target.height, 2 * ep.target.max_radius]),
+                2 * ep.target.mouth_radius,
             ),
         }
 
@@ -434,6 +441,7 @@ class PourEnv(gym.Env):
             "source_size": est["source"].size,
             "target_pose": pose(est["target"]),
             "target_size": est["target"].size,
+            "target_mouth_diameter": np.array([est["target"].mouth_diameter]),
             "target_velocity": est["target"].velocity,
             "liquid_distance": dist,
             "distance_confidence": np.array([seen.confidence if seen is not None and seen.valid else 0.0]),

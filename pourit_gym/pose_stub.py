@@ -6,7 +6,8 @@ CVPR 2022) at 20 Hz. What matters for the benchmark is how that estimator
 estimators are: per-update Gaussian jitter on translation and rotation, a
 per-episode translation bias (calibration and segmentation offsets), a
 per-episode *size* error (transparent necks make size estimates inaccurate,
-the failure mode the paper blames for pose-only pouring) with the box anchored
+the failure mode the paper blames for pose-only pouring; the mouth's diameter,
+read off the recovered shape, errs by the same ratio) with the box anchored
 at the container's base, so the estimated lip is off by ``(1 - s)·H``, and a
 finite update rate, so estimates go stale between updates. It never looks at
 an image. The defaults (:data:`SOURCE_ERROR`, :data:`TARGET_ERROR`) err where
@@ -110,9 +111,12 @@ class PoseNoise:
 class PoseEstimate:
     position: np.ndarray  # (3,) bounding-box centre, world frame
     rotation: np.ndarray  # (3,3) NOCS axes as columns, world frame
-    size: np.ndarray  # (2,) height, max diameter (m)
+    size: np.ndarray  # (2,) height, max diameter (m): the NOCS box
     velocity: np.ndarray  # (3,) finite-difference velocity of the estimates
     stamp: float  # simulated time of the update this came from
+    # inner diameter at the mouth (m), NaN where not given: SAR-Net recovers the object's shape (the "R" of its name),
+    # and a container's mouth is read off that shape, not off the box (a necked jar's box is twice its mouth)
+    mouth_diameter: float = float("nan")
 
 
 def _random_rotation(rng: np.random.Generator, std_rad: float) -> np.ndarray:
@@ -154,9 +158,12 @@ class PoseEstimatorStub:
         return self._tracks[name].scale
 
     def observe(
-        self, name: str, time: float, position: np.ndarray, body_rotation: np.ndarray, size: np.ndarray
+        self, name: str, time: float, position: np.ndarray, body_rotation: np.ndarray, size: np.ndarray,
+        mouth_diameter: float = float("nan"),
     ) -> PoseEstimate:
-        """The estimate available at ``time`` for an object whose true centre/rotation/size are given."""
+        """The estimate available at ``time`` for an object whose true centre/rotation/size (and inner mouth
+        diameter) are given. The mouth is off by the same per-episode ratio as the size: both come from one fitted
+        shape, so an estimator that sees a container too small sees its mouth too small as well."""
         if self._rng is None or name not in self._tracks:
             raise ValueError(f"pose stub: unknown object {name!r}; call reset() with it first")
         track = self._tracks[name]
@@ -173,5 +180,6 @@ class PoseEstimatorStub:
         else:
             raw = (pos - last.position) / max(time - last.stamp, 1e-6)
             vel = 0.7 * last.velocity + 0.3 * raw
-        track.last = PoseEstimate(pos, rot, np.asarray(size) * track.scale, vel, time)
+        track.last = PoseEstimate(pos, rot, np.asarray(size) * track.scale, vel, time,
+                                  float(mouth_diameter) * track.scale)
         return track.last

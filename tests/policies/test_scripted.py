@@ -66,6 +66,21 @@ def _obs(distance=(0.0, 0.0), valid=True, confidence=0.9) -> ParsedObservation:
                              distance_confidence=confidence)
 
 
+def test_misses_are_measured_against_the_estimated_mouth_not_the_box():
+    """A necked target: its box is 9 cm wide, its mouth 5; the pourer reads the mouth (and falls back to the box only
+    for an observation that does not carry one)."""
+    raw = {"ee_position": np.zeros(3), "tilt": [1.0], "source_fill": [1.0], "pour_request": [0.6],
+           "source_pose": [0.6, 0.1, 0.25, 0, 0, 0, 1], "source_size": [0.1, 0.07],
+           "target_pose": [0.6, 0.0, 0.05, 0, 0, 0, 1], "target_size": [0.11, 0.09], "target_velocity": np.zeros(3),
+           "liquid_distance": np.zeros(3)}
+    with_mouth = ParsedObservation.parse({**raw, "target_mouth_diameter": [0.05]})
+    assert with_mouth.target_mouth_radius == pytest.approx(0.025)
+    assert ParsedObservation.parse(raw).target_mouth_radius == pytest.approx(0.045)
+    cfg = PourerConfig()
+    assert planned_clearance(cfg, with_mouth) == pytest.approx(cfg.min_clearance)  # low over the narrow mouth
+    assert planned_clearance(cfg, ParsedObservation.parse(raw)) == pytest.approx(cfg.clearance)
+
+
 def test_the_corridor_accepts_liquid_from_the_lip_and_not_a_blob_elsewhere():
     pol = VisualServoPourer()
     obs = _obs()

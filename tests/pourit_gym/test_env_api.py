@@ -110,3 +110,19 @@ def test_info_every_step_is_a_consistent_account_of_the_liquid():
     distance = np.asarray(info["true_distance"])
     assert distance.shape == (2,) and (np.all(np.isnan(distance)) == (info["in_flight"] == 0))
     env.close()
+
+
+def test_the_observation_carries_the_targets_mouth_not_only_its_box():
+    """A necked jar's box is twice its mouth: a pourer that read the box would aim at a mouth that is not there."""
+    from pourit_gym.pose_stub import PoseNoise
+
+    env = PourEnv(scene="narrow", pose_noise=PoseNoise.exact())
+    ratios = []
+    for seed in range(8):
+        obs, _ = env.reset(seed=seed)
+        target = env.episode.target
+        assert obs["target_mouth_diameter"][0] == pytest.approx(2 * target.mouth_radius, abs=1e-6)
+        assert env.observation_space["target_mouth_diameter"].contains(obs["target_mouth_diameter"])
+        ratios.append(obs["target_mouth_diameter"][0] / obs["target_size"][1])
+    env.close()
+    assert min(ratios) < 0.6 < max(ratios)  # the necked jar among them, and a flute whose mouth is its box

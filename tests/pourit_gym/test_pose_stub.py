@@ -85,3 +85,12 @@ def test_bad_noise_and_unknown_objects_raise():
         ObjectError(bias_std=(0.01, -1, 0))
     with pytest.raises(ValueError, match="'mug'"):
         _stub().observe("mug", 0.0, np.zeros(3), np.eye(3), np.ones(2))
+
+
+def test_the_mouth_diameter_errs_by_the_same_ratio_as_the_size():
+    stub = _stub(("target",), translation_std=0, rotation_std_deg=0,
+                 target=ObjectError(bias_std=(0, 0, 0), size_mean=0.9, size_std=0.0, size_range=(0.6, 1.2)))
+    est = stub.observe("target", 0.0, np.zeros(3), np.eye(3), np.array([0.11, 0.092]), mouth_diameter=0.052)
+    assert est.mouth_diameter == pytest.approx(0.9 * 0.052)
+    np.testing.assert_allclose(est.size, [0.9 * 0.11, 0.9 * 0.092])
+    assert np.isnan(_stub().observe("cup", 0.0, np.zeros(3), np.eye(3), np.ones(2)).mouth_diameter)  # not given
