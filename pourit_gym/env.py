@@ -192,8 +192,8 @@ class PourEnv(gym.Env):
       clinging sheet's path turns smoothly from along the outer wall to straight
       down as the wall flattens (it switched at a tilt of 78.5°): episodes with a
       clinging sheet past about 66° of tilt land differently; every other draw
-      is unchanged. Since 2026-12-25 the observation carries
-      ``target_mouth_diameter`` (episodes and images unchanged).
+      is unchanged. Later that day the observation gained
+      ``target_mouth_diameter`` (the draws, the world and the images unchanged).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
