@@ -75,6 +75,7 @@ def weir_flow(head: float, mouth_radius: float, coefficient: float) -> float:
 # down from a horizontal one, and blends the two in between (centred on the 11.5° where it used to switch)
 CLING_FULL_DESCENT = 0.4
 
+
 @dataclass(frozen=True)
 class TargetGeometry:
     """The target's collision profile in its own upright frame (origin: bottom centre)."""

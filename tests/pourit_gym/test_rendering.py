@@ -36,7 +36,8 @@ def test_layered_render_equals_a_single_full_render(glass):
     """Every pixel that shows neither liquid nor glass is the single TinyRenderer pass's, and so are depth and ids
     (glass included: the segmentation still says where a glass container is). "Shows" has a margin of 4 px: with
     2 px, the mid-pour state the pourer reaches since it plans over the target's mouth (2026-12-24) differs in 18
-    pixels 2-5 px from the liquid's masks (not traced; left for the renderer's owner)."""
+    pixels 2-5 px from the liquid's masks. They are a thin sliver of held liquid: its blurred coverage stays under
+    the 0.5 that labels ``Frame.contents`` (0.03-0.45 there), so the renderer composites it but never labels it."""
     env = _mid_pour(UNSEEN if glass else _opaque(UNSEEN))
     assert bool(env.renderer.glass) == glass
     frame = env.render_frame()

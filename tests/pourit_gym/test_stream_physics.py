@@ -66,7 +66,6 @@ def test_the_teapot_effect_releases_the_sheet_lower_and_further_back():
     assert StreamPhysics(separation_speed=0.3, cling_drop=0.03).cling(0.1) == 1.0
 
 
-
 def test_a_clinging_sheet_lands_continuously_as_the_tilt_passes_where_the_wall_flattens():
     """A sheet that clings follows the outer wall while it descends steeply and drips straight down from a flat one;
     in between the two blend. A switch (at a tilt of 78.5°) moved the landing 10 cm within half a degree."""
