@@ -71,7 +71,8 @@ class PourerConfig:
     pre_tilt_distance: float = 0.08  # m from the pouring point (horizontally) where the pre-tilt may start
     stop_tilt_rate: float = 1.2  # rad/s when setting the source upright
     search_rate: float = 0.14  # rad/s while waiting for the wrist to report flow
-    spill_tilt_back: float = 0.2  # rad/s: how fast the source tilts back while the stream would miss
+    spill_tilt_back: float = 0.2  # rad/s: how fast the source tilts back for an onset miss (and for a predicted one,
+    # with ``short_miss_holds`` / ``beyond_miss_holds`` off)
     probe_flow: float = 0.04  # fraction/s held while aiming
     working_flow: float = 0.18  # fraction/s
     probe_time: float = 0.8  # s at the probe flow before ramping up (the servo too: it does not wait for readings)
@@ -80,7 +81,8 @@ class PourerConfig:
     flow_gain: float = 1.5  # rad/s of tilt rate per fraction/s of flow error
     max_pour_tilt_rate: float = 0.4  # rad/s while regulating the flow
     hold_miss: float = 0.35  # fraction of the mouth radius: a larger predicted miss holds the ramp
-    spill_miss: float = 1.0  # fraction of the mouth radius: a larger predicted miss tilts back
+    spill_miss: float = 1.0  # fraction of the mouth radius: a larger predicted miss is one (it holds the tilt; the
+    # onset rule's first sight of one tilts back)
     stop_anticipation: float = 0.35  # s of flow still to come after the stop decision
     stop_margin: float = 0.03  # fraction poured beyond the request: a short pour fails, a slightly long one does not
     fill_window: int = 5  # wrist readings in the flow estimate the tilt regulates
@@ -116,7 +118,12 @@ class PourerConfig:
     # narrow_validation, seeds 3000-3029: the true distance 83.3 -> 87.8 %; on validation, seeds 1000-1029, 97.8 ->
     # 95.6 %, two pours of 90, and the pose-only pourer unchanged on both; docs/controller.md)
     short_miss_holds: bool = True  # a stream landing short of the mouth holds the tilt: tilting back would slow the
-    # exit and make the sheet cling, landing it shorter still (one landing beyond the mouth still tilts back)
+    # exit and make the sheet cling, landing it shorter still
+    # and one landing beyond it holds the tilt too (the aim alone moves the stream): tilting back slowed the exit, the
+    # sheet clung and landed short, the flow stopped and restarted as a trickle, and the servo chased a landing that
+    # flipped between beyond and short (chosen on narrow_validation, seeds 3000-3149: the true distance 92.2 -> 96.0 %,
+    # 23 won / 6 lost; docs/experiments.md). Only the onset rule still tilts back for a miss (``onset_tilt_back``)
+    beyond_miss_holds: bool = True
     flow_slope: bool = True  # the servo fits how the landing moves with the plan's flow and aims for the flow to come
     flow_slope_ridge: float = 5e-4  # the fit's pull toward no slope while the flows have not spread
     flow_slope_max: float = 0.6  # m per fraction/s: the steepest slope believed
@@ -281,6 +288,8 @@ class PoseOnlyPourer:
                 seen = self.sees_stream() and (cfg.wrist_recent <= 0 or self.since_wrist_flow <= cfg.wrist_recent)
                 tilt_rate = -cfg.spill_tilt_back if rate > 0.005 or seen else 0.0
                 if cfg.short_miss_holds and landing_offset[1] > 0.0:  # short: toward the source (the pour is -y)
+                    tilt_rate = 0.0
+                if cfg.beyond_miss_holds:  # and beyond it: the aim moves the stream, the tilt holds
                     tilt_rate = 0.0
             else:
                 tilt_rate = float(np.clip(cfg.flow_gain * (self.setpoint - rate), -cfg.max_pour_tilt_rate,

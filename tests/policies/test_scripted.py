@@ -381,22 +381,26 @@ def test_with_a_flow_slope_the_servo_aims_for_the_flow_it_is_about_to_pour():
     assert off.correction == pytest.approx([0.0, 0.02])  # whatever the flow
 
 
-@pytest.mark.parametrize("holds", [True, False])
-def test_a_stream_landing_short_holds_the_tilt_one_landing_beyond_tilts_back(monkeypatch, holds):
+@pytest.mark.parametrize("phase", ["probe", "pour"])
+@pytest.mark.parametrize("short_holds, beyond_holds", [(True, True), (True, False), (False, False)])
+def test_a_predicted_miss_holds_the_tilt_short_or_beyond(monkeypatch, phase, short_holds, beyond_holds):
     """Tilting back slows the exit and makes a sheet cling: the landing moves toward the source. So a stream that
-    lands beyond the mouth tilts back, and one that lands short of it (toward the source) holds the tilt."""
+    lands short of the mouth holds the tilt (``short_miss_holds``), and so does one landing beyond it
+    (``beyond_miss_holds``: tilting back for it made the sheet cling, land short and restart as a trickle, a flip
+    the servo chased); the aim moves the stream. Each off, that miss tilts back."""
     monkeypatch.setattr(ParsedObservation, "parse", classmethod(lambda cls, parsed: parsed))
     obs = _obs()
     mouth = obs.target_mouth[:2]
 
-    def tilt_rate(landing_offset) -> float:
-        pol = PoseOnlyPourer(PourerConfig(short_miss_holds=holds))
-        pol.phase, pol.wrist_confirmed, pol.setpoint = "pour", True, 0.1
-        pol.flow.rate = 0.1  # the wrist sees flow
+    def tilt_rate(landing_offset, flow: float = 0.1) -> float:
+        pol = PoseOnlyPourer(PourerConfig(short_miss_holds=short_holds, beyond_miss_holds=beyond_holds))
+        pol.phase, pol.wrist_confirmed, pol.setpoint = phase, True, 0.1
+        pol.flow.rate = flow  # the wrist sees flow
         pol.predicted_landing = lambda o: mouth + np.asarray(landing_offset)  # type: ignore[method-assign]
         pol.flow.update = lambda reading: None  # type: ignore[method-assign]
         return float(pol.act(obs)[3])
 
     beyond, short = (0.0, -0.05), (0.0, 0.05)  # the stream leaves toward -y: beyond the mouth, or short of it
-    assert tilt_rate(beyond) < 0.0
-    assert (tilt_rate(short) == 0.0) if holds else (tilt_rate(short) < 0.0)
+    assert (tilt_rate(beyond) == 0.0) if beyond_holds else (tilt_rate(beyond) < 0.0)
+    assert (tilt_rate(short) == 0.0) if short_holds else (tilt_rate(short) < 0.0)
+    assert tilt_rate((0.0, 0.0), flow=0.05) > 0.0  # on target, below the setpoint: the tilt opens

@@ -77,9 +77,10 @@ def test_an_onset_miss_the_wrist_never_confirms_is_undone():
 @pytest.mark.parametrize("wrist_recent", [0.0, 1.0])
 def test_a_miss_perception_alone_reports_long_after_the_wrist_saw_flow_does_not_tilt_back(wrist_recent):
     """The estimate says the stream lands 6 cm beyond the mouth and perception keeps reporting it, but the wrist has
-    seen no flow for 5 s: guarded, the servo does not tilt back on perception alone. (Beyond: a stream landing short
-    holds the tilt anyway, ``short_miss_holds``.)"""
-    pol = VisualServoPourer(PourerConfig(wrist_recent=wrist_recent))
+    seen no flow for 5 s: guarded, the servo does not tilt back on perception alone. (The servo that tilts back for a
+    stream landing beyond the mouth, ``beyond_miss_holds=False``; by default such a miss holds the tilt, and a stream
+    landing short holds it anyway, ``short_miss_holds``.)"""
+    pol = VisualServoPourer(PourerConfig(wrist_recent=wrist_recent, beyond_miss_holds=False))
     pol.phase, pol.wrist_confirmed, pol.setpoint = "pour", True, 0.1
     beyond = np.array([0.0, -0.06])
     for _ in range(2):
