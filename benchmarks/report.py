@@ -301,6 +301,7 @@ EARLIER_TABLES = (
     ("seen", 1200), ("unseen", 1200), ("novel_probe", 1200), ("narrow", 1200),  # before the lower pre-tilt
     ("seen", 1300), ("unseen", 1300), ("novel_probe", 1300), ("narrow", 1300),  # before the continuous cling path
     ("seen", 1400), ("unseen", 1400), ("novel_probe", 1400), ("narrow", 1400),  # before the target's mouth
+    ("seen", 1500), ("unseen", 1500), ("novel_probe", 1500), ("narrow", 1500),  # before a miss held the tilt
 )
 for _scene, _seed in EARLIER_TABLES:
     TABLES[f"pouring-{_scene.replace('_', '-')}-{_seed}"] = TableSpec(f"pouring_{_scene}_{_seed}.json", _pouring_block)
