@@ -282,15 +282,15 @@ class PoseOnlyPourer:
                 self.setpoint = min(start + cfg.ramp_rate * dt, cfg.working_flow)
             if onset_miss:  # seen, not yet measured by the (lagging) wrist: stop it now
                 tilt_rate = -cfg.spill_tilt_back
-            elif miss > cfg.spill_miss * radius:  # the stream would miss: stop it while the aim moves
-                # (if there is a stream: the wrist or perception sees one; the wrist lags, but a stream perception
-                # alone reports long after the wrist last saw flow is not followed)
-                seen = self.sees_stream() and (cfg.wrist_recent <= 0 or self.since_wrist_flow <= cfg.wrist_recent)
-                tilt_rate = -cfg.spill_tilt_back if rate > 0.005 or seen else 0.0
-                if cfg.short_miss_holds and landing_offset[1] > 0.0:  # short: toward the source (the pour is -y)
-                    tilt_rate = 0.0
-                if cfg.beyond_miss_holds:  # and beyond it: the aim moves the stream, the tilt holds
-                    tilt_rate = 0.0
+            elif miss > cfg.spill_miss * radius:  # the stream would miss: the aim moves it
+                short = landing_offset[1] > 0.0  # toward the source (the pour is -y)
+                if cfg.short_miss_holds if short else cfg.beyond_miss_holds:
+                    tilt_rate = 0.0  # the tilt holds
+                else:  # stop it while the aim moves (if there is a stream: the wrist or perception sees one; the
+                    # wrist lags, but a stream perception alone reports long after the wrist last saw flow is not
+                    # followed)
+                    seen = self.sees_stream() and (cfg.wrist_recent <= 0 or self.since_wrist_flow <= cfg.wrist_recent)
+                    tilt_rate = -cfg.spill_tilt_back if rate > 0.005 or seen else 0.0
             else:
                 tilt_rate = float(np.clip(cfg.flow_gain * (self.setpoint - rate), -cfg.max_pour_tilt_rate,
                                           cfg.max_pour_tilt_rate))

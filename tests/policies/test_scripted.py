@@ -382,7 +382,7 @@ def test_with_a_flow_slope_the_servo_aims_for_the_flow_it_is_about_to_pour():
 
 
 @pytest.mark.parametrize("phase", ["probe", "pour"])
-@pytest.mark.parametrize("short_holds, beyond_holds", [(True, True), (True, False), (False, False)])
+@pytest.mark.parametrize("short_holds, beyond_holds", [(True, True), (True, False), (False, True), (False, False)])
 def test_a_predicted_miss_holds_the_tilt_short_or_beyond(monkeypatch, phase, short_holds, beyond_holds):
     """Tilting back slows the exit and makes a sheet cling: the landing moves toward the source. So a stream that
     lands short of the mouth holds the tilt (``short_miss_holds``), and so does one landing beyond it
