@@ -15,7 +15,8 @@ from perception.registry import shipped_checkpoint
 
 def make_perception(name: str, **kwargs: Any) -> Any:
     """A fresh segmenter object for model ``name`` (a key of :data:`perception.registry.MODELS` that is learned or a
-    segmenter; the builtins are the env's): a learned one loads its shipped checkpoint."""
+    segmenter; the builtins are the env's): a learned one loads its shipped checkpoint, gated at its entry's ``gate``
+    unless ``kwargs`` says otherwise."""
     entry = registry_entry(name)
     if entry.kind == "builtin":
         raise ValueError(f"perception {name!r} is made by the env itself, not a segmenter: pass it to gym.make")
@@ -29,4 +30,4 @@ def make_perception(name: str, **kwargs: Any) -> Any:
         )
     from perception.segmenter import LearnedSegmenter  # torch only when a learned model is asked for
 
-    return LearnedSegmenter(path, **kwargs)
+    return LearnedSegmenter(path, **{"gate": entry.gate, **kwargs})

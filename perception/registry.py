@@ -47,6 +47,9 @@ class Model:
     entry_point: str | None = None  # segmenter: "package.module:Class"
     tables: tuple[Table, ...] = ()  # the default tables this model is a row of
     reads_image: bool = True  # False: the env renders nothing for it
+    # learned: the classifier's liquid probability at or below which a frame's map is zero, and where a reading's
+    # score factor reaches 0 (0: no gate and no score factor; :class:`perception.segmenter.LearnedSegmenter`)
+    gate: float = 0.5
 
     @property
     def learned(self) -> bool:
@@ -87,8 +90,10 @@ METHODS: dict[str, str] = {
 _SEG, _POUR = ("segmentation",), ("pouring",)
 MODELS: dict[str, Model] = {
     # the recipe that works from scratch: a small CNN, then stage 2
+    # read ungated: its classifier, trained on streams that enter the target, scores a stream that misses a
+    # narrow one as dry (chosen on validation and narrow_validation, docs/perception.md)
     "pourit": Model("PourIt! (CNN: CAM + contrast, then stage 2)", method="pourit_st", backbone="cnn_s4",
-                    tables=_SEG + _POUR),
+                    tables=_SEG + _POUR, gate=0.0),
     "cam": Model("CAM + stage 2 (CNN)", method="cam_st", backbone="cnn_s4", tables=_SEG + _POUR),
     "supervised": Model("Fully supervised (CNN, upper bound)", method="supervised", backbone="cnn_s4",
                         tables=_SEG + _POUR),

@@ -41,17 +41,25 @@ from perception.training.checkpoint_config import read_checkpoint_config
 
 
 class LearnedSegmenter:
-    """A trained model of any learned method used as a liquid segmenter (its score map thresholded at ``sigma``)."""
+    """A trained model of any learned method used as a liquid segmenter (its score map thresholded at ``sigma``).
+
+    ``gate``: the classifier's liquid probability at or below which a frame's map is zero (0: no gate). The gate
+    keeps an ungated map's noise off dry frames, but a classifier trained on streams that enter the target scores
+    a stream that misses it — what a controller most needs to see — low: the shipped PourIt! is read ungated
+    (:data:`perception.registry.MODELS` holds each model's gate; docs/perception.md).
+    """
 
     def __init__(
         self, checkpoint: str | Path, sigma: float = 0.5, flip: bool = True, threads: int | None = None,
-        optimise: bool = True,
+        optimise: bool = True, gate: float = 0.5,
     ):
         path = Path(checkpoint)
         if not path.is_file():
             raise ValueError(f"checkpoint {str(path)!r} not found")
         if not 0.0 < sigma < 1.0:
             raise ValueError(f"sigma must be in (0, 1), got {sigma!r}")
+        if not 0.0 <= gate < 1.0:
+            raise ValueError(f"gate must be in [0, 1), got {gate!r}")
         cfg = read_checkpoint_config(path)
         self.checkpoint = path  # which weights: one model key is one file everywhere
         self.method = make_method(cfg)
@@ -63,7 +71,7 @@ class LearnedSegmenter:
                 optimise_for_inference(self.model)
         self.roi = cfg.roi_spec
         self.input_size = cfg.image_size
-        self.sigma, self.flip = sigma, flip
+        self.sigma, self.flip, self.gate = sigma, flip, gate
         if threads is not None:
             torch.set_num_threads(threads)
 
@@ -80,7 +88,7 @@ class LearnedSegmenter:
         x = crop_roi(rgb, box, self.input_size) if box is not None else rgb
         fork_guard()
         with torch.inference_mode():
-            cam, prob = self.method.score_map(self.model, normalise(x)[None], flip=self.flip)
+            cam, prob = self.method.score_map(self.model, normalise(x)[None], flip=self.flip, gate=self.gate)
         cam = cam[0].numpy().astype(np.float32)
         if box is not None:
             cam = paste_roi(cam, box, rgb.shape[:2])

@@ -21,7 +21,7 @@ only when asked):
 Whatever makes the mask, the distance comes from it by one path
 (:func:`pourit_gym.liquid_distance.perceived_distance`), and so does the reading's
 confidence (:mod:`perception.geometry.confidence`: support at the mouth height, smoothness,
-a start at the source's lip, extent).
+a start at the source's lip, extent; for a segmenter with a classifier, its score above the segmenter's ``gate``).
 """
 
 from __future__ import annotations
@@ -105,6 +105,7 @@ class TrueDistancePerception:
 
 class _MaskPerception:
     calibration: ReadingCalibration = reading_calibration
+    gate: float | None = None  # the segmenter's classifier gate, the score factor's floor (None: the calibration's)
 
     def reset(self) -> None:
         self._previous: np.ndarray | None = None  # the last step's valid offset (temporal consistency)
@@ -125,7 +126,7 @@ class _MaskPerception:
         if valid:
             confidence = reading_confidence(stream, estimated_mouth_center(target), estimated_mouth_center(source))
             score = getattr(prediction, "score", None)
-            confidence *= self.calibration.score_factor(None if score is None else float(score))
+            confidence *= self.calibration.score_factor(None if score is None else float(score), self.gate)
             confidence *= self.calibration.temporal_factor(offset, getattr(self, "_previous", None))
         self._previous = np.asarray(offset, dtype=np.float64) if valid else None
         return Perceived(mask, prediction, np.asarray(offset, dtype=np.float64), bool(valid), confidence)
@@ -154,6 +155,8 @@ class ModelPerception(_MaskPerception):
             raise ValueError(f"perception object {model!r} has no predict(rgb) method")
         self.model = model
         self.name = name or type(model).__name__
+        gate = getattr(model, "gate", None)  # a LearnedSegmenter's: its score factor's floor
+        self.gate = float(gate) if isinstance(gate, (int, float)) and not isinstance(gate, bool) else None
 
     def reset(self) -> None:
         super().reset()

@@ -66,12 +66,12 @@ def _classifier_weight(model: nn.Module) -> Tensor:
 @torch.no_grad()
 def generate_cam(model: nn.Module, images: Tensor, scales: Sequence[float] = (1.0,),
                  flip: bool = True, gate: str | None = "pred", labels: Tensor | None = None,
-                 cam_fn: CamFn = cam_from_features) -> tuple[Tensor, Tensor]:
+                 cam_fn: CamFn = cam_from_features, threshold: float = 0.5) -> tuple[Tensor, Tensor]:
     """CAM (B, H, W) in [0, 1] and liquid probability (B,) for ``images`` (B, 3, H, W).
 
     Per scale: the CAM of the image and of its mirror (mirrored back) are upsampled to the
     input and max-combined; scales are summed; then normalise and gate by ``labels``
-    (``gate="label"``, training pseudo-labels), by sigmoid(logit) > 0.5 (``"pred"``,
+    (``gate="label"``, training pseudo-labels), by sigmoid(logit) > ``threshold`` (``"pred"``,
     inference) or not at all (``None``). The probability is the mean over all passes.
     The caller chooses train/eval mode.
     """
@@ -107,7 +107,7 @@ def generate_cam(model: nn.Module, images: Tensor, scales: Sequence[float] = (1.
     if gate == "label":
         cam = gate_cam(cam, labels.reshape(-1) > 0.5)
     elif gate == "pred":
-        cam = gate_cam(cam, prob > 0.5)
+        cam = gate_cam(cam, prob > threshold)
     return cam, prob
 
 

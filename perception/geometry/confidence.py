@@ -88,7 +88,8 @@ class ReadingCalibration:
 
     * **the classifier's score**: on the frames with nothing in flight where a mask still fired, the image-level
       probability that liquid is flowing stays lower than on real streams; the factor rises from 0 at
-      ``score_floor`` to 1 at probability 1 (a square root, so a sure classifier is barely discounted);
+      ``score_floor`` (the env passes a segmenter's own ``gate`` instead: a segmenter read ungated, gate 0, has no
+      score factor) to 1 at probability 1 (a square root, so a sure classifier is barely discounted);
     * **temporal consistency**: a stream moves by millimetres between control steps; a reading with no valid
       reading the step before, or one that jumped more than ``jump`` metres from it, gets ``first_reading``.
 
@@ -107,13 +108,18 @@ class ReadingCalibration:
         if not self.jump > 0.0:
             raise ValueError(f"ReadingCalibration.jump must be > 0 m, got {self.jump!r}")
 
-    def score_factor(self, score: float | None) -> float:
-        """The factor for the classifier's probability ``score`` (None: a mask without a score, factor 1)."""
-        if score is None or self.score_floor == 0.0:
+    def score_factor(self, score: float | None, floor: float | None = None) -> float:
+        """The factor for the classifier's probability ``score`` (None: a mask without a score, factor 1);
+        ``floor`` replaces ``score_floor`` (the env passes a segmenter's own ``gate``: a frame it gates off has
+        no reading, one just above it the factor 0; a segmenter read ungated, gate 0, none)."""
+        floor = self.score_floor if floor is None else float(floor)
+        if not 0.0 <= floor < 1.0:
+            raise ValueError(f"score factor floor must be in [0, 1), got {floor!r}")
+        if score is None or floor == 0.0:
             return 1.0
         if not np.isfinite(score):
             return 0.0
-        return float(np.sqrt(np.clip((score - self.score_floor) / (1.0 - self.score_floor), 0.0, 1.0)))
+        return float(np.sqrt(np.clip((score - floor) / (1.0 - floor), 0.0, 1.0)))
 
     def temporal_factor(self, offset: np.ndarray, previous: np.ndarray | None) -> float:
         """The factor of a reading at ``offset`` (m) after the previous step's valid reading (None: there was none)."""

@@ -73,9 +73,11 @@ class LearnedMethod:
         """(total loss, image logits (B, 1), named loss terms for the log) of one training batch at ``step``."""
         raise NotImplementedError
 
-    def score_map(self, model: nn.Module, images: Tensor, flip: bool = True) -> tuple[Tensor, Tensor]:
-        """Score maps (B, H, W) in [0, 1] at the input size and the liquid probability (B,); the caller picks
-        the grad mode and the model's train/eval mode."""
+    def score_map(self, model: nn.Module, images: Tensor, flip: bool = True,
+                  gate: float = 0.5) -> tuple[Tensor, Tensor]:
+        """Score maps (B, H, W) in [0, 1] at the input size and the liquid probability (B,), each map zero where
+        that probability is at most ``gate`` (0: no gate); the caller picks the grad mode and the model's
+        train/eval mode."""
         raise NotImplementedError
 
     def batch_targets(self, batch: dict) -> dict[str, Tensor]:
@@ -161,8 +163,10 @@ class CamMethod(LearnedMethod):
         logits, _ = model(images[positive] * (1.0 - soft))
         return torch.sigmoid(logits).mean()
 
-    def score_map(self, model: nn.Module, images: Tensor, flip: bool = True) -> tuple[Tensor, Tensor]:
-        return generate_cam(model, images, flip=flip, gate="pred", cam_fn=self.cam_fn)
+    def score_map(self, model: nn.Module, images: Tensor, flip: bool = True,
+                  gate: float = 0.5) -> tuple[Tensor, Tensor]:
+        return generate_cam(model, images, flip=flip, gate="pred" if gate > 0.0 else None, cam_fn=self.cam_fn,
+                            threshold=gate)
 
 
 class DenseMethod(LearnedMethod):
@@ -173,5 +177,6 @@ class DenseMethod(LearnedMethod):
     def build_model(self) -> DenseLiquidNet:
         return DenseLiquidNet(self.cfg.backbone, decoder_stride=self.cfg.decoder_stride, **self.model_kwargs())
 
-    def score_map(self, model: nn.Module, images: Tensor, flip: bool = True) -> tuple[Tensor, Tensor]:
-        return model.score_map(images, flip=flip)
+    def score_map(self, model: nn.Module, images: Tensor, flip: bool = True,
+                  gate: float = 0.5) -> tuple[Tensor, Tensor]:
+        return model.score_map(images, flip=flip, gate=gate)

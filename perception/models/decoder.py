@@ -110,18 +110,20 @@ class DenseLiquidNet(PourItClassifier):
         return DenseOutput(logits, f4, self.decoder(feats, x), affinity)
 
     @torch.no_grad()
-    def score_map(self, images: Tensor, flip: bool = True) -> tuple[Tensor, Tensor]:
-        """Liquid probability map (B, H, W) from the decoder, flip-averaged, zero where the classifier says
-        "no liquid" (half the frames of a pour have none: an ungated head would paint its noise on them);
-        and the classifier's liquid probability (B,).
+    def score_map(self, images: Tensor, flip: bool = True, gate: float = 0.5) -> tuple[Tensor, Tensor]:
+        """Liquid probability map (B, H, W) from the decoder, flip-averaged, zero where the classifier's liquid
+        probability is at most ``gate`` (half the frames of a pour have no liquid: an ungated head paints its
+        noise on some of them; 0: no gate, every frame decoded); and the classifier's liquid probability (B,).
 
         The classifier reads the encoder alone, so the gate is known before the decoder runs: a frame it turns
         off is not decoded at all (the decoder is about half the step), and its map is the zero it would have
         been multiplied to. Each frame is decoded on its own features (BatchNorm is per-sample in eval mode), so
         the result is :meth:`liquid_probability` times the gate, to float rounding."""
+        if not 0.0 <= gate < 1.0:
+            raise ValueError(f"gate must be in [0, 1), got {gate!r}")
         n = images.shape[0]
         x, feats, cls = self._encode(images, flip)
-        on = (cls > 0.5).nonzero()[:, 0]
+        on = (cls > gate).nonzero()[:, 0] if gate > 0.0 else torch.arange(n, device=cls.device)
         if len(on) == n:  # every frame on (a stream in view, batch 1): no gather, the maps keep their layout
             return self._decode(feats, x, images.shape[-2:], flip), cls
         prob = images.new_zeros((n, *images.shape[-2:]))

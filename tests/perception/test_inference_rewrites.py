@@ -64,3 +64,35 @@ def test_the_gated_score_map_skips_no_frame_it_keeps_and_keeps_none_it_gates_off
     assert torch.equal(cls, gated_cls)
     assert torch.allclose(gated, ungated * on[:, None, None], atol=1e-6)
     assert (gated[~on] == 0).all() and (gated[on] > 0).all()
+
+
+def test_gate_zero_decodes_every_frame_and_a_higher_gate_turns_more_off():
+    """gate=0 is the ungated map (liquid_probability itself, even on frames the classifier calls dry); the frames a
+    gate keeps are those whose probability is above it."""
+    net, x = _cnn_net(), torch.randn(6, 3, 64, 64)
+    with torch.no_grad():
+        logit = torch.logit(net.liquid_probability(x)[1])
+        net.classifier.bias = nn.Parameter(-logit.median().reshape(1))  # straddle 0.5
+        ungated, cls = net.liquid_probability(x)
+        open_map, _ = net.score_map(x, gate=0.0)
+        high, _ = net.score_map(x, gate=0.9)
+    assert int((cls <= 0.5).sum()) > 0, "the test needs frames the 0.5 gate turns off"
+    assert torch.allclose(open_map, ungated, atol=1e-6)
+    assert torch.allclose(high, ungated * (cls > 0.9)[:, None, None], atol=1e-6)
+    with pytest.raises(ValueError, match="gate"):
+        net.score_map(x, gate=1.0)
+
+
+def test_the_shipped_pourit_is_read_ungated_and_the_others_at_their_classifier():
+    from perception.factory import make_perception
+
+    assert make_perception("pourit").gate == 0.0 and make_perception("cam").gate == 0.5
+    assert make_perception("pourit", gate=0.5).gate == 0.5  # the caller's keyword wins
+    with pytest.raises(ValueError, match="gate"):
+        LearnedSegmenter(shipped_checkpoint("pourit"), gate=1.0)
+    rgb = np.zeros((256, 256, 3), dtype=np.uint8)  # a black frame: the classifier calls it dry
+    box = Box(40, 40, 140)
+    gated = LearnedSegmenter(shipped_checkpoint("pourit")).predict(rgb, box=box)
+    ungated = LearnedSegmenter(shipped_checkpoint("pourit"), gate=0.0).predict(rgb, box=box)
+    assert gated.score < 0.5 and abs(gated.score - ungated.score) < 1e-6
+    assert not gated.cam.any() and ungated.cam.any()  # gated off: zero; read ungated: the decoder's own map

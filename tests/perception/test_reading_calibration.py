@@ -15,6 +15,9 @@ def test_the_score_factor_rises_from_the_floor_to_one():
     assert cal.score_factor(None) == 1.0  # a user's mask without a score is not discounted
     assert cal.score_factor(float("nan")) == 0.0
     assert ReadingCalibration(score_floor=0.0).score_factor(0.2) == 1.0  # floor 0: no score factor
+    assert cal.score_factor(0.2, floor=0.0) == 1.0 and cal.score_factor(0.75, floor=0.5) == pytest.approx(np.sqrt(0.5))
+    with pytest.raises(ValueError, match="floor"):
+        cal.score_factor(0.5, floor=1.0)
 
 
 def test_a_reading_without_a_consistent_predecessor_is_discounted():
@@ -52,3 +55,31 @@ def test_the_adapter_folds_the_calibration_into_its_confidence(monkeypatch):
     assert adapter.perceive(ctx).confidence == pytest.approx(0.8)
     adapter.reset()
     assert adapter.perceive(ctx).confidence == pytest.approx(0.4)
+
+
+def test_a_segmenter_read_ungated_has_no_score_factor(monkeypatch):
+    """ModelPerception takes the segmenter's own ``gate`` as the score factor's floor: gate 0 (read ungated), none;
+    a segmenter without one, the calibration's floor (0.5)."""
+    from pourit_gym import perception_adapter as pa
+    from perception.result import SegmentationResult
+
+    class Seg:
+        def __init__(self, gate=None):
+            if gate is not None:
+                self.gate = gate
+
+        def predict(self, rgb):
+            return SegmentationResult(np.zeros((2, 2), np.float32), np.zeros((2, 2), bool), 0.3)
+
+    class Frame:
+        rgb = np.zeros((2, 2, 3), np.uint8)
+        liquid_mask = np.zeros((2, 2), bool)
+
+    monkeypatch.setattr(pa, "perceived_distance", lambda *a: (np.array([0.0, 0.01]), True, np.zeros((0, 3))))
+    monkeypatch.setattr(pa, "reading_confidence", lambda *a: 0.8)
+    monkeypatch.setattr(pa, "estimated_mouth_center", lambda est: np.zeros(3))
+    ctx = pa.PerceptionContext(lambda: Frame(), None, None, None, lambda: np.zeros((0, 3)), lambda: np.zeros(3))
+    for seg, expected in ((Seg(0.0), 0.8), (Seg(0.2), 0.8 * np.sqrt(0.125)), (Seg(), 0.0)):
+        adapter = pa.ModelPerception(seg)
+        adapter.reset()
+        assert adapter.perceive(ctx).confidence == pytest.approx(expected)
