@@ -47,7 +47,8 @@ def _provenance(data: dict) -> str:
 
 # rows of your own checkpoints (--checkpoint NAME=PATH) that the paper's tables name
 SEGMENTATION_EXTRA_LABELS = {"no_pos": "PourIt! without L_pos (Tab. 4)", "no_neg": "PourIt! without L_neg (Tab. 4)",
-                             "pourit_w1": "PourIt! with the paper's contrast weight 1"}
+                             "pourit_w1": "PourIt! with the paper's contrast weight 1",
+                             "gated": "PourIt! gated at 0.5 (the shipped weights, read as before 2026-12-25)"}
 
 
 def segmentation_table(results: dict) -> str:
@@ -267,6 +268,7 @@ class TableSpec:
 TABLES: dict[str, TableSpec] = {
     "segmentation": TableSpec("segmentation.json", _segmentation_block),
     "segmentation-novel": TableSpec("segmentation_novel.json", _segmentation_block),
+    "segmentation-gate": TableSpec("segmentation_gate.json", _segmentation_block),
     "recipe-seeds": TableSpec("recipe_seeds.json", _recipe_seeds_block),
     "pouring": TableSpec("pouring_success.json", _pouring_block),
     "pouring-failures": TableSpec("pouring_success.json", _pouring_failures_block),
