@@ -123,8 +123,8 @@ class DenseLiquidNet(PourItClassifier):
             raise ValueError(f"gate must be in [0, 1), got {gate!r}")
         n = images.shape[0]
         x, feats, cls = self._encode(images, flip)
-        on = (cls > gate).nonzero()[:, 0] if gate > 0.0 else torch.arange(n, device=cls.device)
-        if len(on) == n:  # every frame on (a stream in view, batch 1): no gather, the maps keep their layout
+        on = (cls > gate).nonzero()[:, 0]
+        if gate == 0.0 or len(on) == n:  # ungated, or every frame on: no gather, the maps keep their layout
             return self._decode(feats, x, images.shape[-2:], flip), cls
         prob = images.new_zeros((n, *images.shape[-2:]))
         if len(on):
