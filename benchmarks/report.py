@@ -310,6 +310,8 @@ for _scene, _seed in EARLIER_TABLES:
     TABLES[f"pouring-{_scene.replace('_', '-')}-{_seed}"] = TableSpec(f"pouring_{_scene}_{_seed}.json", _pouring_block)
 TABLES["loop-frames-800"] = TableSpec("loop_frames_800.json", _loop_frames_block)
 TABLES["loop-reliability-800"] = TableSpec("loop_frames_800.json", _loop_reliability_block)
+TABLES["loop-frames-900"] = TableSpec("loop_frames_900.json", _loop_frames_block)  # PourIt! ungated, new seeds
+TABLES["loop-reliability-900"] = TableSpec("loop_frames_900.json", _loop_reliability_block)
 TABLES["loop-frames-600-gated"] = TableSpec("loop_frames_600_gated.json", _loop_frames_block)  # before read ungated
 TABLES["loop-reliability-600-gated"] = TableSpec("loop_frames_600_gated.json", _loop_reliability_block)
 
