@@ -78,9 +78,10 @@ def collect(episodes: int, seed: int, segmenter=None) -> dict[str, dict[str, lis
                 true_offset = np.asarray(info["true_distance"])
                 ep_scene = env.episode
                 (src_c, src_R), (tgt_c, tgt_R) = env.true_poses()["source"], env.true_poses()["target"]
-                truth = {
-                    "source": _truth_as_estimate(src_c, src_R, np.array([ep_scene.source.height, 0])),
-                    "target": _truth_as_estimate(tgt_c, tgt_R, np.array([ep_scene.target.height, 0])),
+                src, tgt = ep_scene.source, ep_scene.target
+                truth = {  # true sizes too: the lifting drops mask pixels inside the source's body
+                    "source": _truth_as_estimate(src_c, src_R, np.array([src.height, 2 * src.max_radius])),
+                    "target": _truth_as_estimate(tgt_c, tgt_R, np.array([tgt.height, 2 * tgt.max_radius])),
                 }
                 cases = [
                     ("gt_mask_true_pose", truth, frame.liquid_mask),

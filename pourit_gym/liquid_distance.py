@@ -1,10 +1,10 @@
 """The one path from a liquid mask to the env's ``liquid_distance`` observation.
 
-Whatever produces the mask — the simulator's ground truth (``"oracle"``), a
-learned segmenter, a user's model — the mask is skeletonised, lifted to 3D on
-the stream plane of the *estimated* source pose (paper Sec. 3.5; docs/perception.md), and
-reduced to the horizontal offset of the stream from the *estimated* target
-mouth (:func:`perception.geometry.lifting.liquid_to_target_distance`).
+Whatever produces the mask — the simulator's ground truth (``"oracle"``), a learned segmenter, a user's model —
+the mask's pixels inside the *estimated* source's body are dropped (liquid the source still holds, seen through a
+glass wall: not a stream), the rest is skeletonised, lifted to 3D on the stream plane of the estimated source pose
+(paper Sec. 3.5; docs/perception.md), and reduced to the horizontal offset of the stream from the *estimated*
+target mouth (:func:`perception.geometry.lifting.liquid_to_target_distance`).
 """
 
 from __future__ import annotations
@@ -13,10 +13,17 @@ from typing import Any
 
 import numpy as np
 
+from perception.geometry.body import source_body_mask
 from perception.geometry.lifting import camera_to_world, lift_mask, liquid_to_target_distance, mouth_center
 
 from .camera import Camera
 from .pose_stub import PoseEstimate
+
+
+# A glass source's liquid seen through its wall is a mask's commonest false stream before the onset (a pixel-level
+# classifier cannot tell it from a stream in front of the glass). The pose stub sees such a source too small (size
+# ratio 0.85 on average): the body test widens the estimated diameter by about 1 / 0.85.
+SOURCE_BODY_SCALE = 1.2
 
 
 def mask_from_prediction(pred: Any, shape: tuple[int, int]) -> np.ndarray:
@@ -54,8 +61,18 @@ def estimated_mouth_center(estimate: PoseEstimate) -> np.ndarray:
     return mouth_center(estimate.position, estimate.rotation, estimate.size[0])
 
 
-def lift_stream(mask: np.ndarray, camera: Camera, source: PoseEstimate) -> np.ndarray:
-    """Mask -> 3D stream points in the world frame, on the estimated source's stream plane."""
+def lift_stream(
+    mask: np.ndarray, camera: Camera, source: PoseEstimate, body_scale: float | None = None
+) -> np.ndarray:
+    """Mask -> 3D stream points in the world frame, on the estimated source's stream plane.
+
+    Mask pixels inside the estimated source's body (:func:`perception.geometry.body.source_body_mask`, its radius
+    times ``body_scale``; default :data:`SOURCE_BODY_SCALE`) are liquid the source still holds, seen through its
+    wall, and are not lifted; ``body_scale=0`` lifts every pixel."""
+    body_scale = SOURCE_BODY_SCALE if body_scale is None else body_scale
+    if body_scale and np.any(mask):
+        mask = np.asarray(mask, bool) & ~source_body_mask(camera.K, camera.T_world_cam, source, np.shape(mask),
+                                                          radial_scale=body_scale)
     R_cw = camera.rotation.T
     R_cam = R_cw @ source.rotation
     t_cam = R_cw @ (source.position - camera.eye)
@@ -68,10 +85,10 @@ def lift_stream(mask: np.ndarray, camera: Camera, source: PoseEstimate) -> np.nd
 
 
 def perceived_distance(
-    mask: np.ndarray, camera: Camera, source: PoseEstimate, target: PoseEstimate
+    mask: np.ndarray, camera: Camera, source: PoseEstimate, target: PoseEstimate, body_scale: float | None = None
 ) -> tuple[np.ndarray, bool, np.ndarray]:
-    """(offset (2,), valid, stream points) from a mask and the estimated poses."""
-    stream = lift_stream(mask, camera, source)
+    """(offset (2,), valid, stream points) from a mask and the estimated poses (``body_scale``: :func:`lift_stream`)."""
+    stream = lift_stream(mask, camera, source, body_scale)
     offset, valid = liquid_to_target_distance(stream, estimated_mouth_center(target))
     return offset, valid, stream
 

@@ -19,7 +19,8 @@ only when asked):
   target)``, that is called with the camera and the estimated container poses.
 
 Whatever makes the mask, the distance comes from it by one path
-(:func:`pourit_gym.liquid_distance.perceived_distance`), and so does the reading's
+(:func:`pourit_gym.liquid_distance.perceived_distance`: mask pixels inside the source's estimated body are
+not a stream), and so does the reading's
 confidence (:mod:`perception.geometry.confidence`: support at the mouth height, smoothness,
 a start at the source's lip, extent; for a segmenter with a classifier, its score above the segmenter's ``gate``).
 """
