@@ -305,6 +305,7 @@ EARLIER_TABLES = (
     ("seen", 1400), ("unseen", 1400), ("novel_probe", 1400), ("narrow", 1400),  # before the target's mouth
     ("seen", 1500), ("unseen", 1500), ("novel_probe", 1500), ("narrow", 1500),  # before a miss held the tilt
     ("seen", 1600), ("unseen", 1600), ("novel_probe", 1600), ("narrow", 1600),  # before PourIt! was read ungated
+    ("seen", 1700), ("unseen", 1700), ("novel_probe", 1700), ("narrow", 1700),  # before the source-body test
 )
 for _scene, _seed in EARLIER_TABLES:
     TABLES[f"pouring-{_scene.replace('_', '-')}-{_seed}"] = TableSpec(f"pouring_{_scene}_{_seed}.json", _pouring_block)
@@ -312,6 +313,8 @@ TABLES["loop-frames-800"] = TableSpec("loop_frames_800.json", _loop_frames_block
 TABLES["loop-reliability-800"] = TableSpec("loop_frames_800.json", _loop_reliability_block)
 TABLES["loop-frames-900"] = TableSpec("loop_frames_900.json", _loop_frames_block)  # PourIt! ungated, new seeds
 TABLES["loop-reliability-900"] = TableSpec("loop_frames_900.json", _loop_reliability_block)
+TABLES["loop-frames-1000"] = TableSpec("loop_frames_1000.json", _loop_frames_block)  # with the source-body test
+TABLES["loop-reliability-1000"] = TableSpec("loop_frames_1000.json", _loop_reliability_block)
 TABLES["loop-frames-600-gated"] = TableSpec("loop_frames_600_gated.json", _loop_frames_block)  # before read ungated
 TABLES["loop-reliability-600-gated"] = TableSpec("loop_frames_600_gated.json", _loop_reliability_block)
 
