@@ -194,6 +194,9 @@ class PourEnv(gym.Env):
       clinging sheet past about 66° of tilt land differently; every other draw
       is unchanged. Later that day the observation gained
       ``target_mouth_diameter`` (the draws, the world and the images unchanged).
+      Since 2026-12-25 ``liquid_distance`` is lifted from the mask less its pixels
+      inside the source's estimated body (radius ×1.2): liquid a glass source
+      still holds is no stream (the draws, the world and the images unchanged).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
