@@ -70,6 +70,8 @@ def lift_stream(
     times ``body_scale``; default :data:`SOURCE_BODY_SCALE`) are liquid the source still holds, seen through its
     wall, and are not lifted; ``body_scale=0`` lifts every pixel."""
     body_scale = SOURCE_BODY_SCALE if body_scale is None else body_scale
+    if not (np.isfinite(body_scale) and body_scale >= 0):
+        raise ValueError(f"body_scale must be a finite number >= 0 (0: no body test), got {body_scale!r}")
     if body_scale and np.any(mask):
         mask = np.asarray(mask, bool) & ~source_body_mask(camera.K, camera.T_world_cam, source, np.shape(mask),
                                                           radial_scale=body_scale)

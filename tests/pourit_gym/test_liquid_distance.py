@@ -4,6 +4,7 @@ as a stream, and a stream leaving the lip still is."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from benchmarks.wrong_perception import PhantomStream
 from perception.geometry.body import source_body_mask
@@ -45,3 +46,9 @@ def test_a_stream_from_the_lip_reads_the_same_with_the_body_test():
     without, valid_without, _ = perceived_distance(stream_mask, CAMERA, source, TARGET, body_scale=0)
     assert valid and valid_without
     assert np.linalg.norm(np.asarray(with_test) - np.asarray(without)) < 0.005
+
+
+@pytest.mark.parametrize("bad", [-0.5, float("nan"), float("inf")])
+def test_a_bad_body_scale_is_named(bad):
+    with pytest.raises(ValueError, match="body_scale"):
+        perceived_distance(np.zeros((CAMERA.height, CAMERA.width), bool), CAMERA, _source(1.2), TARGET, body_scale=bad)
