@@ -1,4 +1,5 @@
-"""Shared pieces for the tests: a deterministic pour, exact poses, the small dataset."""
+"""Shared pieces for the tests: a deterministic pour, exact poses, the small dataset, a camera over two estimated
+containers."""
 
 from __future__ import annotations
 
@@ -13,9 +14,24 @@ import numpy as np
 import pourit_gym  # noqa: F401
 from policies import PoseOnlyPourer
 from policies.scripted import ParsedObservation
-from pourit_gym.pose_stub import PoseNoise
+from pourit_gym.camera import Camera
+from pourit_gym.pose_stub import PoseEstimate, PoseNoise
 
 EXACT_POSES = PoseNoise.exact()
+
+# A small camera looking at an estimated target and a source held above it: for the mask -> distance path alone.
+CAMERA = Camera(eye=np.array([1.0, 0.0, 0.5]), target=np.array([0.5, 0.0, 0.15]), fov_deg=60.0, width=128,
+                height=96, near=0.05, far=3.0)
+TARGET = PoseEstimate(np.array([0.5, 0.0, 0.05]), np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]]),
+                      np.array([0.1, 0.09]), np.zeros(3), 0.0)
+
+
+def tilted_source(tilt: float) -> PoseEstimate:
+    """A source estimate above :data:`TARGET`, tilted by ``tilt`` about world x, its spout (NOCS x) toward -y."""
+    c, s = np.cos(tilt), np.sin(tilt)
+    spout, axis = np.array([0.0, -c, -s]), np.array([0.0, -s, c])
+    rotation = np.stack([spout, axis, np.cross(spout, axis)], axis=1)  # NOCS axes as columns
+    return PoseEstimate(np.array([0.5, 0.1, 0.3]), rotation, np.array([0.1, 0.07]), np.zeros(3), 0.0)
 
 
 class OffsetPourer(PoseOnlyPourer):

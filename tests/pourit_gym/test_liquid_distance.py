@@ -8,22 +8,9 @@ import pytest
 
 from benchmarks.wrong_perception import PhantomStream
 from perception.geometry.body import source_body_mask
-from pourit_gym.camera import Camera
 from pourit_gym.liquid_distance import SOURCE_BODY_SCALE, perceived_distance
-from pourit_gym.pose_stub import PoseEstimate
-
-CAMERA = Camera(eye=np.array([1.0, 0.0, 0.5]), target=np.array([0.5, 0.0, 0.15]), fov_deg=60.0, width=128,
-                height=96, near=0.05, far=3.0)
-TARGET = PoseEstimate(np.array([0.5, 0.0, 0.05]), np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]]),
-                      np.array([0.1, 0.09]), np.zeros(3), 0.0)
-
-
-def _source(tilt: float) -> PoseEstimate:
-    """A source above the target, tilted by ``tilt`` about world x, its spout (NOCS x) toward -y."""
-    c, s = np.cos(tilt), np.sin(tilt)
-    spout, axis = np.array([0.0, -c, -s]), np.array([0.0, -s, c])
-    rotation = np.stack([spout, axis, np.cross(spout, axis)], axis=1)  # NOCS axes as columns
-    return PoseEstimate(np.array([0.5, 0.1, 0.3]), rotation, np.array([0.1, 0.07]), np.zeros(3), 0.0)
+from tests.helpers import CAMERA, TARGET
+from tests.helpers import tilted_source as _source
 
 
 def test_liquid_inside_the_source_body_is_no_stream():
@@ -33,7 +20,7 @@ def test_liquid_inside_the_source_body_is_no_stream():
     assert contents.sum() > 100
     offset, valid, stream = perceived_distance(contents, CAMERA, source, TARGET)
     assert not valid and len(stream) == 0 and np.all(np.isnan(offset))
-    _, valid_unfiltered, everything = perceived_distance(contents, CAMERA, source, TARGET, body_scale=0)
+    _, _, everything = perceived_distance(contents, CAMERA, source, TARGET, body_scale=0)
     assert len(everything) >= 5  # without the body test the same pixels are lifted as a stream
     assert SOURCE_BODY_SCALE > 1.0  # the stub sees a source too small: the test widens it
 
