@@ -64,6 +64,23 @@ DEFAULT_METHODS: tuple[str, ...] = (POSE_ONLY, *models_in("pouring"))
 PAPER = {POSE_ONLY: (66.7, 53.3, 40.0), "afa-mitb0": (60.0, 46.7, 33.3), "pourit": (93.3, 73.3, 60.0)}
 
 
+def parse_settings(items: list[str], flag: str) -> dict:
+    """``["key=value", ...]`` -> ``{key: value}``, each value read as JSON (``0.5``, ``true``, ``"text"``); a
+    bare word that is not JSON is kept as a string. A ValueError names an item without ``=`` or a repeated key."""
+    out: dict = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"{flag} takes KEY=VALUE items, got {item!r}")
+        if key in out:
+            raise ValueError(f"{flag} sets {key!r} twice")
+        try:
+            out[key] = json.loads(text)
+        except json.JSONDecodeError:
+            out[key] = text
+    return out
+
+
 def check_methods(methods: list[str]) -> None:
     """A ValueError naming the first unknown row (or a renamed key's replacement)."""
     for m in methods:
@@ -81,6 +98,7 @@ def run_table(
     threads: int | None = None,
     backend: str = "process",
     address: str | None = None,
+    pourer_config: dict | None = None,
 ) -> tuple[dict, list[dict]]:
     """Summaries ``{method: {motion: summary}}`` and every episode's record (with method and motion).
 
@@ -88,14 +106,16 @@ def run_table(
     worker builds an env per cell and loads each perception model once, for all the cells it serves); the
     records are those of each cell evaluated alone, in the table's order, whatever the number of workers.
     ``env_kwargs``: passed to every env (``{"scene": ...}`` for another asset set). ``backend``/``address``: as
-    :func:`policies.evaluate.evaluate`'s; on Ray, every cell runs in one session.
+    :func:`policies.evaluate.evaluate`'s; on Ray, every cell runs in one session. ``pourer_config``:
+    :class:`~policies.scripted.PourerConfig` settings replacing the defaults of every row's pourer (the pose-only
+    pourer's and the servo's).
     """
     check_methods(methods)
     for s in motions:
         check_key(s, MOTIONS, "motion")
     cells = [(m, s) for m in methods for s in motions]
-    results = evaluate_cells([Cell(MOTIONS[s], METHODS[m].policy, episodes, seed, METHODS[m].perception, env_kwargs)
-                              for m, s in cells], workers=workers, progress=progress, threads=threads,
+    results = evaluate_cells([Cell(MOTIONS[s], METHODS[m].policy, episodes, seed, METHODS[m].perception, env_kwargs,
+                                   pourer_config) for m, s in cells], workers=workers, progress=progress, threads=threads,
                              backend=backend, address=address)
     table: dict[str, dict] = {m: {} for m in methods}
     records: list[dict] = []
@@ -216,10 +236,11 @@ def merge(paths: list[Path], out: Path | None = None, episode_paths: list[Path] 
     camera rate. With ``episode_paths`` (the runs' ``--episodes-out`` files) the paired comparisons are computed over
     every row of the merged table, and ``episodes_out`` gets the records together."""
     runs = [json.loads(Path(p).read_text()) for p in paths]
-    keys = {(r["episodes"], r["seed"], r.get("scene", "seen"), r.get("perception_hz")) for r in runs}
+    keys = {(r["episodes"], r["seed"], r.get("scene", "seen"), r.get("perception_hz"),
+             json.dumps(r.get("pourer_config") or {}, sort_keys=True)) for r in runs}
     if len(keys) != 1:
-        raise ValueError(f"runs differ in (episodes, seed, scene, perception_hz): {sorted(keys, key=str)}; only "
-                         "like runs can be merged")
+        raise ValueError(f"runs differ in (episodes, seed, scene, perception_hz, pourer_config): "
+                         f"{sorted(keys, key=str)}; only like runs can be merged")
     table: dict = {}
     for r in runs:
         overlap = set(table) & set(r["table"])
@@ -227,7 +248,7 @@ def merge(paths: list[Path], out: Path | None = None, episode_paths: list[Path] 
             raise ValueError(f"rows {sorted(overlap)} are in more than one run; merge each row once")
         table.update(r["table"])
     table = {m: table[m] for m in sorted(table, key=list(METHODS).index)}  # the rows in the usual order
-    episodes, seed, scene, perception_hz = keys.pop()
+    episodes, seed, scene, perception_hz, pourer_config = keys.pop()
     motions = [s for s in MOTIONS if all(s in row for row in table.values())]
     records = [json.loads(line) for p in episode_paths or [] for line in Path(p).read_text().splitlines() if line]
     if episode_paths:
@@ -257,6 +278,8 @@ def merge(paths: list[Path], out: Path | None = None, episode_paths: list[Path] 
               "command": "; ".join([*(r["command"] for r in runs), command]), "table": table}
     if paired:
         merged["paired"] = paired
+    if json.loads(pourer_config):
+        merged["pourer_config"] = json.loads(pourer_config)
     if out:
         write_text_atomic(out, json.dumps(merged, indent=2))
         write_text_atomic(out.with_suffix(".md"), md + "\n")
@@ -280,6 +303,10 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--perception-hz", type=float, default=None, metavar="HZ",
                         help="the camera's rate (default: the control rate, a frame every step; 5 halves the cost "
                              "of a row that reads images and slows the servo's corrections)")
+    parser.add_argument("--pourer-config", nargs="+", default=None, metavar="KEY=VALUE",
+                        help="PourerConfig settings replacing the defaults of every row's pourer, VALUE as JSON "
+                             "(e.g. bias_gain=0.5 onset_tilt_back=false): an A/B run of a controller setting; "
+                             "choose settings on validation scenes only")
     parser.add_argument("--workers", type=int, default=2, help="worker processes (one simulator each)")
     parser.add_argument("--threads", type=int, default=None,
                         help="torch threads per worker for learned perception (default: cores / workers)")
@@ -306,6 +333,11 @@ def main(argv: list[str] | None = None) -> dict:
             if value is not None and value < least:
                 raise ValueError(f"{flag} must be >= {least}, got {value}")
         check_methods(args.methods)
+        pourer_config = parse_settings(args.pourer_config or [], "--pourer-config")
+        if pourer_config:
+            from policies.evaluate import pourer_config as checked_config
+
+            checked_config(overrides=pourer_config)  # an unknown or bad setting fails now, not in every worker
         resolve_scene(args.scene)  # a bad file fails now, not in every worker
         if args.perception_hz is not None:
             from pourit_gym.control import DEFAULT_CONTROL_HZ, perception_period
@@ -329,7 +361,8 @@ def main(argv: list[str] | None = None) -> dict:
     total = len(args.methods) * len(args.motions) * args.episodes
     with tqdm(total=total, desc="pouring", unit="ep", dynamic_ncols=True) as bar:
         table, records = run_table(args.methods, args.motions, args.episodes, args.seed, args.workers,
-                                   env_kwargs=env_kwargs, progress=bar.update, threads=args.threads)
+                                   env_kwargs=env_kwargs, progress=bar.update, threads=args.threads,
+                                   pourer_config=pourer_config or None)
     elapsed = time.perf_counter() - t0
     paired = paired_comparisons(records)
     md = markdown(table, args.motions, args.episodes, args.seed)
@@ -339,6 +372,8 @@ def main(argv: list[str] | None = None) -> dict:
     md += f"\n\nscene: {args.scene}"
     if args.perception_hz is not None:
         md += f", camera at {args.perception_hz:g} Hz"
+    if pourer_config:
+        md += ", pourer settings " + ", ".join(f"{k}={json.dumps(v)}" for k, v in pourer_config.items())
     md += f"\n\n{elapsed / 60:.1f} min on {platform.machine()} ({platform.processor() or platform.platform()}), " \
           f"{args.workers} worker(s)"
     print(md)
@@ -347,6 +382,8 @@ def main(argv: list[str] | None = None) -> dict:
            "elapsed_s": elapsed, "workers": args.workers, "machine": machine_description(),
            "command": command_line("benchmarks.pouring_success", argv),
            "table": table, "paired": paired}
+    if pourer_config:
+        out["pourer_config"] = pourer_config
     if args.json:
         write_text_atomic(args.json, json.dumps(out, indent=2))
         write_text_atomic(args.json.with_suffix(".md"), md + "\n")

@@ -30,6 +30,7 @@ import time
 from collections import OrderedDict
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+import dataclasses
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -116,7 +117,7 @@ class WorkerCache:
         self.max_envs = max_envs
         self.envs: OrderedDict[Any, gym.Env] = OrderedDict()
         self.models: dict[str, Any] = {}  # perception key -> the model object every env of this process uses
-        self.policies: dict[tuple[str, float], Policy] = {}
+        self.policies: dict[tuple, Policy] = {}  # by (name, control rate, config overrides)
 
     def env(self, env_id: str, perception: Any, env_kwargs: dict | None) -> gym.Env:
         from pourit_gym.perception_adapter import share_models
@@ -133,10 +134,10 @@ class WorkerCache:
             self.envs.popitem(last=False)[1].close()
         return env
 
-    def policy(self, name: str, control_hz: float) -> Policy:
-        key = (name, float(control_hz))
+    def policy(self, name: str, control_hz: float, config: dict | None = None) -> Policy:
+        key = (name, float(control_hz), tuple(sorted((config or {}).items())))
         if key not in self.policies:
-            self.policies[key] = make_policy(name, control_hz=control_hz)
+            self.policies[key] = make_policy(name, control_hz=control_hz, config=config)
         return self.policies[key]
 
     def discard(self, env: gym.Env) -> None:
@@ -170,18 +171,19 @@ def worker_cache() -> WorkerCache:
     return _PROCESS_CACHE
 
 
-def run_chunk(args: tuple[str, str, Any, dict, list[int], int]) -> list[EpisodeResult]:
+def run_chunk(args: tuple) -> list[EpisodeResult]:
     """The episodes of ``seeds``: what a worker process or a Ray task runs, in the env (and with the policy) this
     process built for the same arguments before, else in a new one (:func:`worker_cache`).
 
-    ``args``: (env id, policy name, perception, env kwargs, seeds, torch threads).
+    ``args``: (env id, policy name, perception, env kwargs, seeds, torch threads[, policy config overrides]).
     """
-    env_id, policy_name, perception, env_kwargs, seeds, threads = args
+    env_id, policy_name, perception, env_kwargs, seeds, threads, *rest = args
+    policy_config = rest[0] if rest else None
     cache = worker_cache()
     env = cache.env(env_id, perception, env_kwargs)
     if "torch" in sys.modules:  # a learned perception: share the cores between the workers, don't oversubscribe
         sys.modules["torch"].set_num_threads(threads)
-    policy = cache.policy(policy_name, env.unwrapped.control_hz)
+    policy = cache.policy(policy_name, env.unwrapped.control_hz, policy_config)
     try:
         return [run_episode(env, policy, s) for s in seeds]
     except BaseException:
@@ -195,20 +197,46 @@ def _worker_context() -> multiprocessing.context.BaseContext:
     return multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
 
 
-def make_policy(name: str, control_hz: float = DEFAULT_CONTROL_HZ) -> Policy:
+def make_policy(name: str, control_hz: float = DEFAULT_CONTROL_HZ, config: dict | None = None) -> Policy:
     """A policy for an env running at ``control_hz`` (``env.unwrapped.control_hz``), by name.
 
     ``name`` is a registered scripted pourer (:data:`POLICIES`: ``"pose-only"``, ``"servo"``) or a
     ``"package.module:factory"`` entry point: a callable returning a :class:`Policy`, called with
     ``control_hz=`` when it takes that keyword, else with no arguments. An entry point is a string, so it travels
     to worker processes and Ray tasks, and a policy defined outside this package runs with ``workers > 1``.
+    ``config``: :class:`PourerConfig` fields that replace its defaults, for a scripted pourer (an A/B run of one
+    setting: ``{"bias_gain": 0.5}``); an unknown field, or a config for an entry point, is a ValueError.
     """
     if ":" in name:
+        if config:
+            raise ValueError(f"a config ({config!r}) is for the scripted pourers, not the entry point {name!r}: "
+                             "give the factory its own settings")
         return _policy_from_entry_point(name, control_hz)
     from perception.registry import check_key
 
     check_key(name, POLICIES, "policy")
-    return POLICIES[name](PourerConfig(control_hz=control_hz))
+    return POLICIES[name](pourer_config(control_hz, config))
+
+
+def pourer_config(control_hz: float = DEFAULT_CONTROL_HZ, overrides: dict | None = None) -> PourerConfig:
+    """The scripted pourers' :class:`PourerConfig` at ``control_hz``, with ``overrides`` replacing its defaults;
+    a field that does not exist, or ``control_hz`` among them, is a ValueError naming it."""
+    overrides = dict(overrides or {})
+    defaults = {f.name: f.default for f in dataclasses.fields(PourerConfig) if f.name != "control_hz"}
+    for key, value in overrides.items():
+        if key not in defaults:
+            raise ValueError(f"PourerConfig has no setting {key!r} (control_hz comes from the env); settings: "
+                             f"{', '.join(sorted(defaults))}")
+        kind = type(defaults[key])
+        number = isinstance(value, (int, float)) and not isinstance(value, bool)
+        ok = isinstance(value, bool) if kind is bool else \
+            (number and float(value).is_integer()) if kind is int else number and bool(np.isfinite(value))
+        if not ok:
+            raise ValueError(f"PourerConfig.{key} takes {'a finite number' if kind is float else kind.__name__}, "
+                             f"got {value!r}")
+        if kind is int:
+            overrides[key] = int(value)
+    return PourerConfig(control_hz=control_hz, **overrides)
 
 
 def _policy_from_entry_point(entry_point: str, control_hz: float) -> Policy:
@@ -238,6 +266,7 @@ class Cell:
     seed: int = 0
     perception: Any = "none"
     env_kwargs: dict | None = None
+    policy_config: dict | None = None  # PourerConfig overrides for a scripted pourer (:func:`make_policy`)
 
     @property
     def seeds(self) -> list[int]:
@@ -256,9 +285,11 @@ def evaluate(
     threads: int | None = None,
     backend: str = "process",
     address: str | None = None,
+    policy_config: dict | None = None,
 ) -> list[EpisodeResult]:
     """Evaluate ``policy``: a registered name or a ``"module:factory"`` entry point (:func:`make_policy`), or a
-    Policy object when ``workers == 1``.
+    Policy object when ``workers == 1``. ``policy_config``: :class:`PourerConfig` settings replacing a scripted
+    pourer's defaults (:func:`make_policy`).
 
     ``threads``: torch threads per process for a learned perception (default: the
     cores shared out between the workers; with one worker, torch's own default).
@@ -268,7 +299,7 @@ def evaluate(
     (``"HOST:6379"``, or ``"auto"``), or on the instance this process already joined.
     Both give the same records for the same seeds, apart from :data:`TIMING_FIELDS`.
     """
-    cell = Cell(env_id, policy, episodes, seed, perception, env_kwargs)
+    cell = Cell(env_id, policy, episodes, seed, perception, env_kwargs, policy_config)
     return evaluate_cells([cell], workers, progress, threads, backend, address)[0]
 
 
@@ -296,12 +327,15 @@ def evaluate_cells(
         raise ValueError(f"unknown backend {backend!r}; expected one of {BACKENDS}")
     if address is not None and backend != "ray":
         raise ValueError(f"address {address!r} is for the ray backend, not {backend!r}")
-    checked: set[str] = set()
+    checked: set[tuple[str, str]] = set()
     for c in cells:
         if isinstance(c.policy, str):
-            if c.policy not in checked:
-                make_policy(c.policy)  # fail fast on a bad name
-                checked.add(c.policy)
+            if (c.policy, repr(c.policy_config)) not in checked:
+                make_policy(c.policy, config=c.policy_config)  # fail fast on a bad name or setting
+                checked.add((c.policy, repr(c.policy_config)))
+        elif c.policy_config:
+            raise ValueError(f"policy_config {c.policy_config!r} is for a scripted pourer by name, not the Policy "
+                             f"object {c.policy!r}")
         elif workers != 1 or backend != "process":
             raise ValueError(f"a Policy object ({c.policy!r}) runs in this process only: pass workers=1 with the "
                              f"process backend (not workers={workers}, backend={backend!r}), or a registered policy "
@@ -312,13 +346,14 @@ def evaluate_cells(
         with ray_session(workers, address):
             out = []
             for c in cells:  # a task per episode
-                jobs = [(c.env_id, c.policy, c.perception, c.env_kwargs or {}, [s], threads or 1) for s in c.seeds]
+                jobs = [(c.env_id, c.policy, c.perception, c.env_kwargs or {}, [s], threads or 1, c.policy_config)
+                        for s in c.seeds]
                 out.append(sorted(run_on_ray(run_chunk, jobs, workers, address, progress), key=lambda r: r.seed))
             return out
     if workers == 1:
         return _evaluate_here(cells, progress, threads)
     threads = threads or max(1, (os.cpu_count() or 1) // workers)
-    jobs = [(i, (c.env_id, c.policy, c.perception, c.env_kwargs or {}, [s], threads))
+    jobs = [(i, (c.env_id, c.policy, c.perception, c.env_kwargs or {}, [s], threads, c.policy_config))
             for i, c in enumerate(cells) for s in c.seeds]
     results: list[list[EpisodeResult]] = [[] for _ in cells]
     pool = ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=_worker_context())
@@ -347,7 +382,8 @@ def _evaluate_here(cells: list[Cell], progress: Callable[[int], None] | None, th
     try:
         for c in cells:
             env = cache.env(c.env_id, c.perception, c.env_kwargs)
-            pol = cache.policy(c.policy, env.unwrapped.control_hz) if isinstance(c.policy, str) else c.policy
+            pol = cache.policy(c.policy, env.unwrapped.control_hz, c.policy_config) if isinstance(c.policy, str) \
+                else c.policy
             if threads is not None and "torch" in sys.modules:
                 sys.modules["torch"].set_num_threads(threads)
             results = []

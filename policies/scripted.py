@@ -108,6 +108,7 @@ class PourerConfig:
     dry_reading_limit: float = 0.5  # s of confident readings in the approach and search, before the wrist saw any
     # flow: beyond it, perception is wrong in this episode (a mask on a glass edge, a full source) and the servo
     # pours blind
+    dry_reading_decay: float = 0.0  # s: the dry count's time constant (0: it never decays)
     # the corridor spans what the hidden physics and the pose stub's errors allow: a stream that clung lands below
     # the lip, and the estimated lip itself can be centimetres off along the pour (the source's size error)
     corridor_behind: float = 0.08  # m: a crossing farther behind the estimated lip (toward the source) is not liquid
@@ -134,6 +135,9 @@ class PourerConfig:
         if not 0.0 < self.min_clearance <= self.clearance:
             raise ValueError(f"PourerConfig needs 0 < min_clearance <= clearance, got min_clearance="
                              f"{self.min_clearance!r}, clearance={self.clearance!r}")
+        if not (np.isfinite(self.dry_reading_decay) and self.dry_reading_decay >= 0.0):
+            raise ValueError(f"PourerConfig.dry_reading_decay must be a finite number of seconds >= 0 (0: no decay), "
+                             f"got {self.dry_reading_decay!r}")
         if not self.clearance_per_radius >= 0.0:
             raise ValueError(f"PourerConfig.clearance_per_radius must be >= 0, got {self.clearance_per_radius!r}")
 
@@ -445,6 +449,8 @@ class VisualServoPourer(PoseOnlyPourer):
         # (before the onset only: once perception confirmed a flow the wrist has not seen, wrist_confirm_time
         # refutes it or the wrist confirms it; a trickle the wrist is slow to see must not blind true readings)
         dry = weight >= self.config.confirm_confidence and not self.wrist_confirmed
+        if self.config.dry_reading_decay > 0 and not self.wrist_confirmed:
+            self._dry_seen *= float(np.exp(-since / self.config.dry_reading_decay))
         if dry and self.phase in ("approach", "search"):
             self._dry_seen += since
             if self._dry_seen > self.config.dry_reading_limit:

@@ -142,3 +142,22 @@ def test_readings_of_a_flow_perception_confirmed_do_not_count_as_dry():
         pol.act(_aimed(inside))
     assert pol.config.dry_reading_limit < 0.8 < pol.config.wrist_confirm_time
     assert not pol.blind and pol.bias.initialized
+
+
+def test_a_phantom_that_flickers_does_not_add_up_to_one_that_stays():
+    """The dry count decays with ``dry_reading_decay``: one confident reading every 0.4 s over 4 s (a blob that
+    comes and goes on a glass edge) adds up past the limit without decay and blinds the servo, with decay it does
+    not; a phantom seen on every frame still blinds it, a little later than without."""
+    flicker = [k % 4 == 0 for k in range(40)]
+    steady = [True] * 12
+    # (the 6th reading of 0.1 s passes the 0.5 s limit; with a 1 s time constant the 7th: 0.53 s)
+    for decay, frames, blinded_after in ((0.0, flicker, 20), (1.0, flicker, None), (0.0, steady, 5),
+                                         (1.0, steady, 6)):
+        pol = VisualServoPourer(PourerConfig(dry_reading_decay=decay))
+        pol.act(_aimed(valid=False))  # (the model's landing is known from the second step on)
+        blinded = None
+        for k, seen in enumerate(frames):
+            pol.act(_aimed(np.array([0.0, 0.06])) if seen else _aimed(valid=False))
+            if pol.blind and blinded is None:
+                blinded = k
+        assert pol.phase == "approach" and blinded == blinded_after, (decay, blinded)
