@@ -159,7 +159,13 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from policies.evaluate import evaluate, summarise, to_records
     from pourit_gym.perception_adapter import PERCEPTION_NAMES
 
+    from benchmarks.pouring_success import parse_settings
+    from policies.evaluate import make_policy
+
     _check_policy(args.policy)
+    config = parse_settings(args.pourer_config or [], "--pourer-config") or None
+    if config:
+        make_policy(args.policy, config=config)  # an unknown or mistyped setting: one line, now
     _check_choice("--perception", args.perception, PERCEPTION_NAMES)
     kwargs = _env_kwargs(args)
     backend = _backend(args)  # every check before the progress bar: a refusal is one line, not a bar and a line
@@ -168,7 +174,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     with _progress(args.episodes, f"{args.policy}/{args.perception}/{args.motion}") as bar:
         res = evaluate(
             ENV_ID_BY_MOTION[args.motion], args.policy, args.episodes, seed=args.seed, perception=args.perception,
-            workers=args.workers, env_kwargs=kwargs, progress=bar.update, **backend,
+            workers=args.workers, env_kwargs=kwargs, progress=bar.update, policy_config=config, **backend,
         )
     s = summarise(res)
     print(
@@ -415,6 +421,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--motion", default="static", choices=list(ENV_ID_BY_MOTION), help="target motion")
     p.add_argument("--workers", type=int, default=2, help="worker processes")
     p.add_argument("--out", type=Path, default=None, help="per-episode results as JSON lines")
+    p.add_argument("--pourer-config", nargs="+", default=None, metavar="KEY=VALUE",
+                   help="PourerConfig settings replacing the scripted pourer's defaults, VALUE as JSON "
+                        "(e.g. bias_gain=0.5)")
     backend_options(p)
     p.set_defaults(func=cmd_evaluate)
 

@@ -62,3 +62,16 @@ def test_runs_under_other_settings_do_not_merge_and_like_ones_keep_theirs(tmp_pa
         pouring_success.merge([tmp_path / "a.json", tmp_path / "c.json"])
     assert "pourer_config" not in pouring_success.merge([tmp_path / "a.json", tmp_path / "b.json"])
     assert pouring_success.merge([tmp_path / "c.json", tmp_path / "d.json"])["pourer_config"] == {"time_limit": 1.0}
+
+
+def test_pourit_evaluate_takes_the_settings_too(tmp_path, capsys):
+    from benchmarks.cli import main
+
+    out = tmp_path / "e.jsonl"
+    assert main(["evaluate", "--policy", "pose-only", "--perception", "none", "--episodes", "1", "--seed", "2",
+                 "--workers", "1", "--pourer-config", "time_limit=1.0", "--out", str(out)]) == 0
+    short = json.loads(out.read_text().splitlines()[0])
+    assert short["poured"] == evaluate(STATIC, "pose-only", 1, seed=2, policy_config={"time_limit": 1.0})[0].poured
+    assert main(["evaluate", "--policy", "servo", "--perception", "none", "--episodes", "1",
+                 "--pourer-config", "bias_gian=0.5"]) == 2
+    assert "'bias_gian'" in capsys.readouterr().err
