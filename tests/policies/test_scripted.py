@@ -205,7 +205,7 @@ def test_a_stream_seen_during_the_pre_tilt_confirms_nothing(monkeypatch, restart
     monkeypatch.setattr(ParsedObservation, "parse", classmethod(lambda cls, parsed: parsed))  # act() on _obs()
     if not restart:  # the behaviour before, for contrast
         monkeypatch.setattr(VisualServoPourer, "begin_search", lambda self: None)
-    pol = VisualServoPourer()
+    pol = VisualServoPourer(PourerConfig(dry_reading_decay=0.0))  # the count exactly at the limit: no decay
     cfg, obs = pol.config, _obs()
     clearance = planned_clearance(cfg, obs)
     aim = obs.target_mouth + np.array([0.0, ballistic_lead(cfg.exit_speed, clearance), clearance])
@@ -302,7 +302,7 @@ def test_a_flow_that_starts_with_the_watch_is_confirmed_against_the_readings_bef
 def test_the_servo_counts_each_camera_frame_once():
     """Between frames the observation repeats the last reading (``distance_age`` > 0): it must not count again —
     toward the two readings that confirm a stream, the bias estimate or the dry-reading limit."""
-    pol = VisualServoPourer()
+    pol = VisualServoPourer(PourerConfig(dry_reading_decay=0.0))  # (the count in whole frames: no decay)
     pol.phase = "search"
     obs = _obs()
     pol._predicted = pol.predicted_landing(obs)

@@ -96,7 +96,7 @@ def test_a_perception_that_sees_a_stream_long_before_the_wrist_sees_flow_is_not_
     """A mask on a glass edge reports a confident stream from the approach on; past ``dry_reading_limit`` seconds
     of that with no flow at the wrist, the servo forgets it and pours blind for the rest of the episode."""
     for limit in (float("inf"), 1.0):
-        pol = VisualServoPourer(PourerConfig(dry_reading_limit=limit))
+        pol = VisualServoPourer(PourerConfig(dry_reading_limit=limit, dry_reading_decay=0.0))  # (decay: below)
         pol.act(_aimed(valid=False))  # (the model's landing is known from the second step on)
         for _ in range(12):  # approach: the source still tilting, nothing flows
             pol.act(_aimed(np.array([0.0, 0.06])))
