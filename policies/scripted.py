@@ -108,10 +108,11 @@ class PourerConfig:
     dry_reading_limit: float = 0.5  # s of confident readings in the approach and search, before the wrist saw any
     # flow: beyond it, perception is wrong in this episode (a mask on a glass edge, a full source) and the servo
     # pours blind
-    # s: the dry count's time constant (0: it never decays). A blob that comes and goes on a glass edge over a long
-    # search added up past the limit without decay, and the true onset's first readings (seen before the wrist
-    # confirms the flow) tipped it over: blind just as the stream began. With 2 s a phantom on every frame passes the
-    # limit at the same (sixth) reading as without (narrow_validation 3000-3059, PourIt!: 1 pour won, none lost)
+    # s: the dry count's time constant (0: it never decays). A blob that comes and goes on a glass neck over a long
+    # search added up without decay, and its readings in the first tenths of a second of the real flow (before the
+    # wrist confirmed it) tipped the count over: blind just as the pour began. With 2 s a phantom on every frame
+    # passes the limit at the same (sixth) reading as without (narrow_validation 3000-3059, PourIt!: 1 pour won,
+    # none lost; docs/controller.md)
     dry_reading_decay: float = 2.0
     # the corridor spans what the hidden physics and the pose stub's errors allow: a stream that clung lands below
     # the lip, and the estimated lip itself can be centimetres off along the pour (the source's size error)
