@@ -306,6 +306,7 @@ EARLIER_TABLES = (
     ("seen", 1500), ("unseen", 1500), ("novel_probe", 1500), ("narrow", 1500),  # before a miss held the tilt
     ("seen", 1600), ("unseen", 1600), ("novel_probe", 1600), ("narrow", 1600),  # before PourIt! was read ungated
     ("seen", 1700), ("unseen", 1700), ("novel_probe", 1700), ("narrow", 1700),  # before the source-body test
+    ("seen", 1800), ("unseen", 1800), ("novel_probe", 1800), ("narrow", 1800),  # before the dry count decayed
 )
 for _scene, _seed in EARLIER_TABLES:
     TABLES[f"pouring-{_scene.replace('_', '-')}-{_seed}"] = TableSpec(f"pouring_{_scene}_{_seed}.json", _pouring_block)
