@@ -156,11 +156,9 @@ def _check_policy(value: str) -> None:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from policies.evaluate import evaluate, summarise, to_records
-    from pourit_gym.perception_adapter import PERCEPTION_NAMES
-
     from benchmarks.pouring_success import parse_settings
-    from policies.evaluate import make_policy
+    from policies.evaluate import evaluate, make_policy, summarise, to_records
+    from pourit_gym.perception_adapter import PERCEPTION_NAMES
 
     _check_policy(args.policy)
     config = parse_settings(args.pourer_config or [], "--pourer-config") or None

@@ -115,8 +115,8 @@ def run_table(
         check_key(s, MOTIONS, "motion")
     cells = [(m, s) for m in methods for s in motions]
     results = evaluate_cells([Cell(MOTIONS[s], METHODS[m].policy, episodes, seed, METHODS[m].perception, env_kwargs,
-                                   pourer_config) for m, s in cells], workers=workers, progress=progress, threads=threads,
-                             backend=backend, address=address)
+                                   pourer_config) for m, s in cells],
+                             workers=workers, progress=progress, threads=threads, backend=backend, address=address)
     table: dict[str, dict] = {m: {} for m in methods}
     records: list[dict] = []
     for (m, s), res in zip(cells, results):
@@ -248,7 +248,8 @@ def merge(paths: list[Path], out: Path | None = None, episode_paths: list[Path] 
             raise ValueError(f"rows {sorted(overlap)} are in more than one run; merge each row once")
         table.update(r["table"])
     table = {m: table[m] for m in sorted(table, key=list(METHODS).index)}  # the rows in the usual order
-    episodes, seed, scene, perception_hz, pourer_config = keys.pop()
+    episodes, seed, scene, perception_hz, settings = keys.pop()
+    pourer_config = json.loads(settings)
     motions = [s for s in MOTIONS if all(s in row for row in table.values())]
     records = [json.loads(line) for p in episode_paths or [] for line in Path(p).read_text().splitlines() if line]
     if episode_paths:
@@ -278,8 +279,8 @@ def merge(paths: list[Path], out: Path | None = None, episode_paths: list[Path] 
               "command": "; ".join([*(r["command"] for r in runs), command]), "table": table}
     if paired:
         merged["paired"] = paired
-    if json.loads(pourer_config):
-        merged["pourer_config"] = json.loads(pourer_config)
+    if pourer_config:
+        merged["pourer_config"] = pourer_config
     if out:
         write_text_atomic(out, json.dumps(merged, indent=2))
         write_text_atomic(out.with_suffix(".md"), md + "\n")

@@ -21,6 +21,7 @@ under ``if __name__ == "__main__":``.
 
 from __future__ import annotations
 
+import dataclasses
 import inspect
 import multiprocessing
 import os
@@ -30,7 +31,6 @@ import time
 from collections import OrderedDict
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-import dataclasses
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -175,10 +175,9 @@ def run_chunk(args: tuple) -> list[EpisodeResult]:
     """The episodes of ``seeds``: what a worker process or a Ray task runs, in the env (and with the policy) this
     process built for the same arguments before, else in a new one (:func:`worker_cache`).
 
-    ``args``: (env id, policy name, perception, env kwargs, seeds, torch threads[, policy config overrides]).
+    ``args``: (env id, policy name, perception, env kwargs, seeds, torch threads, policy config overrides or None).
     """
-    env_id, policy_name, perception, env_kwargs, seeds, threads, *rest = args
-    policy_config = rest[0] if rest else None
+    env_id, policy_name, perception, env_kwargs, seeds, threads, policy_config = args
     cache = worker_cache()
     env = cache.env(env_id, perception, env_kwargs)
     if "torch" in sys.modules:  # a learned perception: share the cores between the workers, don't oversubscribe

@@ -121,7 +121,7 @@ def test_a_worker_loads_each_model_once_across_cells(fake_model, monkeypatch):
     monkeypatch.setattr(ev, "_PROCESS_CACHE", None)  # this test's own worker cache, closed after
     try:
         for env_id in (STATIC, LINEAR, STATIC):
-            (r,) = ev.run_chunk((env_id, "pose-only", "flow", {"max_episode_steps": 2}, [0], 1))
+            (r,) = ev.run_chunk((env_id, "pose-only", "flow", {"max_episode_steps": 2}, [0], 1, None))
             assert r.steps == 2
         cache = ev.worker_cache()
         assert fake_model.made == 1 and len(cache.envs) == 2  # one model for both envs; an env per cell, kept
